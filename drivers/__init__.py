@@ -1,0 +1,1 @@
+"""Device drivers: the I/O edge (sockets, serial ports), installed as ``tactcal.drivers``."""

@@ -1,0 +1,46 @@
+# The calibration procedure: the paper's primitives and estimators, with their gains.
+name: default
+servo:
+  f_des_n: 1.0             # contact force held along the normal estimate
+  k_stiff_m_s_n: 0.01      # Eq. 2: m/s per newton of force error
+  max_force_n: 5.0         # over this: safe stop
+  lost_contact_s: 0.3      # contact gone this long inside a primitive: safe stop
+  settle_s: 1.0
+teach_in:
+  timeout_s: 60.0
+  window_s: 1.0
+  min_travel_m: 0.01
+ep1:
+  speed_m_s: 0.01
+  border_m: 0.012
+  max_travel_m: 0.06
+  start_offset_m: 0.02
+ep2:
+  speed_m_s: 0.02
+  corners_taxel: [[7.5, 7.5], [3, 3], [3, 12.5], [12.5, 12.5], [12.5, 3], [3, 3]]
+  reach_m: 0.0015
+  k_contact: 4.0
+ep3:
+  amplitude_rad_s: 0.15
+  period_s: 3.0
+  cycles_per_axis: 2
+  axes: [x, y, z]
+  k_contact: 6.0
+estimators:
+  gamma_n: 2.0
+  beta_n: 0.99
+  gamma_r: 1.5
+  beta_r: 0.9
+  update_every: 5
+  median_window: 15
+  derivative_window: 25
+  velocity_window: 10
+  max_rounds: 3
+  settle_rad: 0.002
+  min_information: 1.0e-6
+verify:
+  pivot_angle_rad: 0.06
+  max_pivot_drift_mm: 1.0
+  max_tracking_error_mm: 1.0
+  max_truth_translation_mm: 1.0
+  max_truth_rotation_deg: 0.5

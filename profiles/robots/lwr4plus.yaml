@@ -1,0 +1,19 @@
+# KUKA LWR 4+ on a KRC2lr, driven over FRI 1.x.
+name: lwr4plus
+urdf: lwr4plus.urdf
+flange_link: lwr_flange
+joints: [lwr_a1, lwr_a2, lwr_e1, lwr_a3, lwr_a4, lwr_a5, lwr_a6]
+joint_limit_margin_rad: 0.0524     # 3 deg inside the URDF limits
+max_joint_velocity_rad_s: 0.35     # 20 deg/s: far below the arm's 110-180 deg/s
+max_joint_acceleration_rad_s2: 2.0
+max_linear_speed_m_s: 0.05
+max_angular_speed_rad_s: 0.3
+max_tracking_error_rad: 0.05
+# elbow bent, wrist tilted: well inside the limits, away from singularities
+home_q: [0.0, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0]
+fri_cycle_s: 0.004
+fri_min_quality_start: 3           # PERFECT before command mode
+fri_min_quality_run: 2             # OK to continue
+fri_stiffness_nm_rad: 500.0        # the paper's joint-space compliance
+fri_damping: 0.4
+fri_missed_cycles_stop: 5

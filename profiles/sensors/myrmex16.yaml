@@ -1,0 +1,14 @@
+# 16 x 16 Myrmex-type module (AGNI serial protocol, 2nd generation).
+name: myrmex16
+rows: 16
+cols: 16
+pitch_m: 0.005            # 80 x 80 mm pad
+adc_bits: 12
+taxel_map: identity       # word k -> row k // 16, column k % 16
+newton_per_unit: 0.0005   # 1 N sums to about 2000 units over the blob
+compliance_m_per_n: 0.0003  # foam indentation at the tip, 0.3 mm per newton
+contact_threshold: 25
+min_contact_force_n: 0.15
+period_s: 0.004           # 250 Hz, as the paper's robot loop
+baseline_frames: 50
+max_frame_age_s: 0.05

@@ -1,0 +1,1 @@
+"""``tactcal calibrate``."""

@@ -1,0 +1,27 @@
+"""Errors the operator sees as one line (the CLI maps each kind to an exit code)."""
+
+from __future__ import annotations
+
+
+class TactcalError(Exception):
+    """Base of every error that is reported without a traceback."""
+
+    exit_code = 2
+
+
+class InputError(TactcalError, ValueError):
+    """Bad input: a profile, URL, tool frame, recording or option. Exit code 2."""
+
+    exit_code = 2
+
+
+class DeviceError(TactcalError, RuntimeError):
+    """A device failed (lost link, bad reply, no answer). Exit code 3."""
+
+    exit_code = 3
+
+
+class SafetyStop(TactcalError, RuntimeError):
+    """The run ended in a safe stop; the message says why and what to do. Exit code 3."""
+
+    exit_code = 3
