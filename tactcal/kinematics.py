@@ -75,19 +75,25 @@ class ArmModel:
 
     def ik_velocity(self, q: np.ndarray, twist: np.ndarray, damping: float = 0.02,
                     q_rest: np.ndarray | None = None, k_rest: float = 0.2) -> np.ndarray:
-        """Joint velocity for a flange twist by damped least squares.
-
-        The redundant direction pulls gently towards ``q_rest`` (the start
-        pose), so a long run does not drift towards the joint limits.
-        """
+        """Joint velocity for a flange twist by damped least squares (see :func:`dls_velocity`)."""
         _, J = self.fk_jacobian(q)
-        JJt = J @ J.T + (damping**2) * np.eye(6)
-        dq = J.T @ np.linalg.solve(JJt, twist)
-        if q_rest is not None:
-            # null-space projector of the damped pseudo-inverse
-            N = np.eye(self.n) - J.T @ np.linalg.solve(JJt, J)
-            dq += N @ (k_rest * (q_rest - q))
-        return dq
+        return dls_velocity(J, q, twist, damping, q_rest, k_rest)
+
+
+def dls_velocity(J: np.ndarray, q: np.ndarray, twist: np.ndarray, damping: float = 0.02,
+                 q_rest: np.ndarray | None = None, k_rest: float = 0.2) -> np.ndarray:
+    """Joint velocity for a flange twist ``(v, w)`` by damped least squares.
+
+    The redundant direction pulls gently towards ``q_rest`` (the start pose),
+    so a long run does not drift towards the joint limits.
+    """
+    JJt = J @ J.T + (damping**2) * np.eye(6)
+    dq = J.T @ np.linalg.solve(JJt, twist)
+    if q_rest is not None:
+        # null-space projector of the damped pseudo-inverse
+        N = np.eye(J.shape[1]) - J.T @ np.linalg.solve(JJt, J)
+        dq += N @ (k_rest * (q_rest - q))
+    return dq
 
 
 def bound_command(q_next: np.ndarray, q_prev: np.ndarray, dq_prev: np.ndarray, dt: float,

@@ -1,0 +1,136 @@
+"""Batch refinement of e_T_s over every contact sample: the exact point-contact constraint.
+
+Each sample i gives the flange pose ``g_T_e,i`` (forward kinematics of the
+measured joints) and the contact ``c_i = (x, y, -compliance * f)`` in the
+sensor frame (the tip sits that deep in the foam). The tip p is fixed, so
+
+    res_i = p_e,i + R_e,i (r_es + R_es c_i) - p  = 0.
+
+Unknowns: a small rotation ``phi`` with ``R_es = exp(phi) R_es0`` (about the
+flange's axes), ``r_es``, and the nuisance ``p``. Slides (EP1, EP2) fix R_es;
+rolls (EP3) separate r_es from p. Solved with ``scipy.optimize.least_squares``
+(soft-L1 loss, so a stray centroid does not pull the answer) with the
+analytic Jacobian; the covariance is ``s^2 (J^T J)^-1`` with s^2 the residual
+variance, marginalised to the six tool parameters in REP-103 order
+(x, y, z, rotX, rotY, rotZ).
+
+Excitation: for each primitive the Fisher information of its own rows, with p
+marginalised out (Schur complement), tells how well it pins the tool; its
+smallest eigenvalues in the rotation and translation blocks are reported and
+a weak total excitation raises a warning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from tactcal.frames import exp_so3
+
+
+@dataclass
+class BatchResult:
+    R_es: np.ndarray
+    r_es: np.ndarray
+    tip_world: np.ndarray
+    covariance: np.ndarray  # 6 x 6, (x, y, z, rotX, rotY, rotZ)
+    rms_m: float
+    n_samples: int
+    residuals_m: np.ndarray  # per used sample, norm
+    excitation: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _residuals(theta: np.ndarray, R0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray,
+               c: np.ndarray) -> np.ndarray:
+    R = exp_so3(theta[:3]) @ R0
+    x = theta[3:6] + c @ R.T  # r + R c, per sample (N, 3)
+    world = p_e + np.einsum("nij,nj->ni", R_e, x)
+    return (world - theta[6:9]).ravel()
+
+
+def _jacobian(theta: np.ndarray, R0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray,
+              c: np.ndarray) -> np.ndarray:
+    R = exp_so3(theta[:3]) @ R0
+    Rc = c @ R.T
+    n = len(c)
+    J = np.empty((n, 3, 9))
+    # d(exp(phi) R c)/dphi = -[R c]x  (left perturbation, first order)
+    S = np.zeros((n, 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -Rc[:, 2], Rc[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = Rc[:, 2], -Rc[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -Rc[:, 1], Rc[:, 0]
+    J[:, :, 0:3] = -np.einsum("nij,njk->nik", R_e, S)
+    J[:, :, 3:6] = R_e
+    J[:, :, 6:9] = -np.eye(3)
+    return J.reshape(n * 3, 9)
+
+
+def _marginal_info(J: np.ndarray) -> np.ndarray:
+    """Information of the 6 tool parameters with the tip position marginalised out."""
+    H = J.T @ J
+    A, B, C = H[:6, :6], H[:6, 6:], H[6:, 6:]
+    return A - B @ np.linalg.pinv(C) @ B.T
+
+
+def excitation(J: np.ndarray, sigma: float) -> dict:
+    """Smallest achievable standard deviations (rad, m) from an information matrix."""
+    info = _marginal_info(J)
+    rot = np.linalg.eigvalsh(info[3:, 3:])
+    tra = np.linalg.eigvalsh(info[:3, :3])
+    # information per unit noise; std of the worst direction if the other block were known
+    s2 = sigma * sigma
+    worst_rot = float(np.sqrt(s2 / rot[0])) if rot[0] > 1e-300 else float("inf")
+    worst_tra = float(np.sqrt(s2 / tra[0])) if tra[0] > 1e-300 else float("inf")
+    ev = np.linalg.eigvalsh(info)
+    cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
+    return {"min_info_rotation": float(rot[0]), "min_info_translation": float(tra[0]),
+            "worst_std_rotation_rad": worst_rot, "worst_std_translation_m": worst_tra,
+            "condition": cond}
+
+
+def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
+           phases: np.ndarray | None = None, loss_scale_m: float = 0.0005,
+           max_samples: int = 6000, min_information: float = 1e-6) -> BatchResult:
+    """Refine (R_es, r_es) from N samples: p_e (N,3), R_e (N,3,3), c (N,3)."""
+    n = len(c)
+    if n < 30:
+        raise ValueError(f"batch refinement needs at least 30 contact samples, got {n}")
+    idx = np.linspace(0, n - 1, min(n, max_samples)).astype(int)
+    p_e, R_e, c = p_e[idx], R_e[idx], c[idx]
+    phases = phases[idx] if phases is not None else None
+    tip0 = np.mean(p_e + np.einsum("nij,nj->ni", R_e, r0 + c @ R0.T), axis=0)
+    theta0 = np.concatenate([np.zeros(3), r0, tip0])
+    sol = least_squares(_residuals, theta0, jac=_jacobian, args=(R0, p_e, R_e, c),
+                        loss="soft_l1", f_scale=loss_scale_m, x_scale="jac", method="trf",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200)
+    th = sol.x
+    R = exp_so3(th[:3]) @ R0
+    res = _residuals(th, R0, p_e, R_e, c).reshape(-1, 3)
+    J = _jacobian(th, R0, p_e, R_e, c)
+    dof = max(1, res.size - 9)
+    s2 = float(np.sum(res**2) / dof)
+    try:
+        cov9 = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov9 = np.full((9, 9), np.inf)
+    # reorder (rot, trans) -> REP-103 (trans, rot)
+    order = [3, 4, 5, 0, 1, 2]
+    cov = cov9[np.ix_(order, order)]
+    sigma = np.sqrt(s2)
+    exc: dict = {"all": excitation(J, sigma)}
+    if phases is not None:
+        rows = np.repeat(phases, 3)
+        for name in dict.fromkeys(phases):
+            exc[str(name)] = excitation(J[rows == name], sigma)
+    warnings = []
+    tot = exc["all"]
+    if tot["min_info_rotation"] < min_information or tot["min_info_translation"] < min_information:
+        warnings.append("weak excitation: the primitives did not pin every direction of the tool "
+                        f"(condition {tot['condition']:.3g}); repeat EP3 with larger rolls")
+    return BatchResult(R_es=R, r_es=th[3:6].copy(), tip_world=th[6:9].copy(), covariance=cov,
+                       rms_m=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), n_samples=len(c),
+                       residuals_m=np.linalg.norm(res, axis=1), excitation=exc, warnings=warnings)
+

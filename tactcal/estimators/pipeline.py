@@ -1,0 +1,257 @@
+"""The estimation side of a calibration, fed tick by tick, the same live and offline.
+
+It sees only what hardware gives: the flange pose from the measured joints
+and the contact features of each tick's taxel frame, tagged with the phase.
+The live procedure reads its estimates to steer the next primitive; offline
+re-estimation (``calibrate --replay``) feeds it the recorded ticks in the
+same order and so gets the same numbers.
+
+Phase by phase (paper Sec. III-B):
+- ``teach_in``: the approach direction (PCA of the flange's path before the
+  first contact) is the first normal; the virtual frame s' is built on it.
+- ``ep1``: EST1 angle about the normal from the contact trajectory; EST2 runs
+  on the slide too.
+- ``ep3``: EST3 translation, online.
+- ``ep2``: EST2 normal, online.
+Afterwards :meth:`refine` runs the batch estimate over every contact sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tactcal.estimators.angle import estimate_alpha, principal_axis
+from tactcal.estimators.batch import BatchResult, refine
+from tactcal.estimators.normal import NormalEstimator
+from tactcal.estimators.signals import contact_velocity, flange_velocity
+from tactcal.estimators.translation import TranslationEstimator, regressor_target
+from tactcal.frames import Rz, frame_from_normal, rotation_angle
+from tactcal.profile import EstimatorParams, SensorProfile, TeachInParams
+from tactcal.tactile import Contact
+
+CONTACT_PHASES = ("settle", "ep1", "ep2", "ep3", "goto")
+
+
+class EstimationError(RuntimeError):
+    """The data of a phase cannot give an estimate; the message says what to change."""
+
+
+def align_normal(R: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Turn R by the smallest rotation that takes its z axis onto n."""
+    z = R[:, 2]
+    n = n / np.linalg.norm(n)
+    axis = np.cross(z, n)
+    s, c = np.linalg.norm(axis), float(z @ n)
+    if s < 1e-12:
+        return R.copy()
+    k = axis / s
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    A = np.eye(3) + s * K + (1 - c) * (K @ K)
+    return A @ R
+
+
+@dataclass
+class Snapshot:
+    """The estimate after a phase, for the report and the convergence plots."""
+
+    phase: str
+    t: float
+    R_es: np.ndarray
+    r_es: np.ndarray
+
+
+@dataclass
+class Trace:
+    """Online estimator outputs over time, for plots and the paper-style statistics."""
+
+    t: list = field(default_factory=list)
+    phase: list = field(default_factory=list)
+    value: list = field(default_factory=list)
+
+
+class CalibrationEstimator:
+    def __init__(self, sensor: SensorProfile, params: EstimatorParams, teach: TeachInParams,
+                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0) -> None:
+        self.sensor = sensor
+        self.p = params
+        self.teach = teach
+        self._vel_noise = velocity_noise_m_s
+        self._rng = np.random.default_rng([noise_seed, 7])
+        cap = 1 << 16
+        self._t = np.zeros(cap)
+        self._pe = np.zeros((cap, 3))
+        self._Re = np.zeros((cap, 3, 3))
+        self._c = np.zeros((cap, 3))
+        self._ok = np.zeros(cap, bool)
+        self._phase = np.zeros(cap, dtype=object)
+        self.n = 0
+        self.phase = ""
+        self._phase_start = 0
+        self.R_es: np.ndarray | None = None  # current estimate of e_R_s
+        self.r_es = np.zeros(3)
+        self.alpha = 0.0
+        self._normal: NormalEstimator | None = None
+        self._trans: TranslationEstimator | None = None
+        self.snapshots: list[Snapshot] = []
+        self.normal_trace = Trace()
+        self.translation_trace = Trace()
+        self.ep1_results: list[dict] = []
+        self.x_hint = np.array([1.0, 0.0, 0.0])
+        self._half = max(self.p.derivative_window, self.p.velocity_window) // 2
+        self._lag = self._half + self.p.median_window // 2 + 1
+
+    # ------------------------------------------------------------------ feeding
+
+    def _grow(self) -> None:
+        for name in ("_t", "_pe", "_Re", "_c", "_ok", "_phase"):
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+
+    def begin(self, phase: str) -> None:
+        self.phase = phase
+        self._phase_start = self.n
+        if phase in ("ep1", "ep2") and self.R_es is not None:
+            if self._normal is None:
+                self._normal = NormalEstimator(self.R_es[:, 2], self.p.gamma_n, self.p.beta_n)
+            self._normal.n = self.R_es[:, 2].copy()  # EST1 may have turned the frame about it
+        if phase == "ep3" and self._trans is None:
+            self._trans = TranslationEstimator(self.r_es, self.p.gamma_r, self.p.beta_r)
+
+    def observe(self, t: float, g_T_e: np.ndarray, contact: Contact) -> None:
+        k = self.n
+        if k >= len(self._t):
+            self._grow()
+        self._t[k] = t
+        self._pe[k] = g_T_e[:3, 3]
+        self._Re[k] = g_T_e[:3, :3]
+        ok = contact.found
+        self._ok[k] = ok
+        if ok:
+            self._c[k] = (contact.x, contact.y, -self.sensor.compliance_m_per_n * contact.force_n)
+        self._phase[k] = self.phase
+        self.n = k + 1
+        if self.phase in ("ep1", "ep2", "ep3") and (k - self._phase_start) % self.p.update_every == 0:
+            self._online_update()
+
+    def _online_update(self) -> None:
+        m = self.n - 1 - self._lag
+        lo = m - self._lag
+        if lo < self._phase_start or self.R_es is None:
+            return
+        if not self._ok[lo:self.n].all():
+            return
+        v_e, w_e = flange_velocity(self._t, self._pe, self._Re, m, self.p.velocity_window // 2)
+        if self.phase in ("ep1", "ep2") and self._normal is not None:
+            v = v_e + (self._rng.normal(0, self._vel_noise, 3) if self._vel_noise else 0.0)
+            n = self._normal.update(v)
+            self.normal_trace.t.append(self._t[m])
+            self.normal_trace.phase.append(self.phase)
+            self.normal_trace.value.append(n.copy())
+        elif self.phase == "ep3" and self._trans is not None:
+            c, c_dot = contact_velocity(self._t, self._c[:, :2], m, self.p.median_window,
+                                        self.p.derivative_window // 2)
+            c3 = np.array([c[0], c[1], self._c[m, 2]])
+            y = regressor_target(self.R_es, c3, np.append(c_dot, 0.0), v_e, w_e)
+            if self._vel_noise:
+                y = y + self._rng.normal(0, self._vel_noise, 3)
+            r = self._trans.update(w_e, y)
+            self.r_es = r.copy()
+            self.translation_trace.t.append(self._t[m])
+            self.translation_trace.phase.append(self.phase)
+            self.translation_trace.value.append(r.copy())
+
+    def end(self) -> dict:
+        """Close the current phase; returns what it estimated."""
+        sl = slice(self._phase_start, self.n)
+        phase = self.phase
+        out: dict = {"phase": phase, "samples": self.n - self._phase_start}
+        if phase == "teach_in":
+            out.update(self._end_teach_in(sl))
+        elif phase == "ep1":
+            out.update(self._end_ep1(sl))
+        elif phase == "ep2" and self._normal is not None:
+            before = self.R_es.copy()
+            self.R_es = align_normal(self.R_es, self._normal.n)
+            out["normal_change_rad"] = rotation_angle(before, self.R_es)
+        elif phase == "ep3" and self._trans is not None:
+            out["r_es"] = self.r_es.tolist()
+        if self.R_es is not None and phase in ("teach_in", "ep1", "ep2", "ep3"):
+            self.snapshots.append(Snapshot(phase, float(self._t[self.n - 1]), self.R_es.copy(),
+                                           self.r_es.copy()))
+        self.phase = ""
+        return out
+
+    def _end_teach_in(self, sl: slice) -> dict:
+        t, ok = self._t[sl], self._ok[sl]
+        if not ok.any():
+            raise EstimationError("teach-in ended without a contact on the pad")
+        first = int(np.argmax(ok))
+        t_contact = t[first]
+        use = (t >= t_contact - self.teach.window_s) & (t < t_contact)
+        pts = self._pe[sl][use]
+        if len(pts) < 5:
+            raise EstimationError("teach-in: the contact came before any approach was seen; start "
+                                  "a few centimetres away from the tip and guide the tool to it")
+        travel = float(np.linalg.norm(pts[-1] - pts[0]))
+        if travel < self.teach.min_travel_m:
+            raise EstimationError(
+                f"teach-in: the tool moved only {travel * 1000:.1f} mm in the last "
+                f"{self.teach.window_s:.1f} s before the contact; guide it at least "
+                f"{self.teach.min_travel_m * 1000:.0f} mm straight towards the tip")
+        d, linearity = principal_axis(pts)
+        R_e = self._Re[sl][first]
+        n_e = R_e.T @ d
+        self.x_hint = np.array([1.0, 0.0, 0.0])
+        self.R_es = frame_from_normal(n_e, self.x_hint)
+        return {"normal": n_e.tolist(), "travel_m": travel, "linearity": linearity}
+
+    def _end_ep1(self, sl: slice) -> dict:
+        ok = self._ok[sl]
+        pts = self._c[sl][ok][:, :2]
+        try:
+            alpha, linearity, travel = estimate_alpha(pts)
+        except ValueError as exc:
+            raise EstimationError(f"EP1: {exc}; the slide lost the contact") from None
+        before = self.R_es.copy()
+        R = self.R_es @ Rz(alpha)  # the slide ran along this phase's x'
+        if self._normal is not None:
+            R = align_normal(R, self._normal.n)
+        self.R_es = R
+        self.alpha = alpha
+        res = {"alpha_rad": alpha, "linearity": linearity, "travel_m": travel,
+               "rotation_change_rad": rotation_angle(before, R)}
+        self.ep1_results.append(res)
+        return res
+
+    # ------------------------------------------------------------------ results
+
+    def contact_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(p_e, R_e, c, phase) of every in-contact sample well inside the pad."""
+        n = self.n
+        ph = self._phase[:n]
+        use = self._ok[:n] & np.isin(ph, CONTACT_PHASES)
+        half = np.array(self.sensor.size_m) / 2.0 - 0.006  # blobs cut by the edge bias centroids
+        use &= np.all(np.abs(self._c[:n, :2]) <= half, axis=1)
+        return self._pe[:n][use], self._Re[:n][use], self._c[:n][use], ph[use]
+
+    def refine(self) -> BatchResult:
+        if self.R_es is None:
+            raise EstimationError("no rotation estimate: the primitives did not run")
+        p_e, R_e, c, ph = self.contact_samples()
+        try:
+            return refine(self.R_es, self.r_es, p_e, R_e, c, phases=ph,
+                          min_information=self.p.min_information)
+        except ValueError as exc:
+            raise EstimationError(f"batch refinement: {exc}") from None
+
+    @property
+    def samples(self) -> int:
+        return self.n
+
+    def arrays(self) -> dict:
+        """The raw sample arrays (for reports)."""
+        n = self.n
+        return {"t": self._t[:n], "p_e": self._pe[:n], "R_e": self._Re[:n], "c": self._c[:n],
+                "ok": self._ok[:n], "phase": self._phase[:n]}
