@@ -94,6 +94,7 @@ class SensorProfile(_Strict):
         0.0, ge=0.0, le=0.01, description="foam indentation per newton at the contact"
     )
     contact_threshold: float = Field(20.0, gt=0.0, description="taxel value (above baseline)")
+    region_growth: int = Field(1, ge=0, le=4, description="rings of taxels added to the region")
     min_contact_force_n: float = Field(0.1, gt=0.0)
     period_s: float = Field(0.004, ge=0.0005, le=0.1)
     baseline_frames: int = Field(50, ge=1, le=10000)
@@ -149,7 +150,7 @@ class EP2Params(_Strict):
 
 class EP3Params(_Strict):
     amplitude_rad_s: float = Field(0.15, gt=0.0, le=0.5)
-    period_s: float = Field(3.0, gt=0.0)
+    period_s: float = Field(5.0, gt=0.0)
     cycles_per_axis: int = Field(2, ge=1)
     axes: list[Literal["x", "y", "z"]] = Field(default=["x", "y", "z"])
     k_contact: float = Field(6.0, ge=0.0)

@@ -2,7 +2,11 @@
 
 The contact region R is the connected set of taxels above the threshold that
 carries the most pressure (a sharp tip makes one blob; a second, weaker blob
-is noise or a second contact and is ignored). Pressure ``p`` is the sum over
+is noise or a second contact and is ignored), grown by ``region_growth``
+rings of neighbours: the blob's tails lie below the threshold but still above
+the baseline, and a region cut at the threshold pulls the centroid towards
+the taxel grid by up to 0.1 mm, a bias that no averaging removes (one ring
+brings it under 0.01 mm for a 4 mm blob on a 5 mm pitch). Pressure ``p`` is the sum over
 R; the centroid is the pressure-weighted mean of the taxel centres, in metres
 in the sensor frame (origin at the centre of the grid, x along the columns,
 y along the rows, z out of the pad).
@@ -72,6 +76,9 @@ class FeatureExtractor:
         else:
             sums = ndimage.sum_labels(pressure, self._labels, index=np.arange(1, n + 1))
             region = self._labels == (int(np.argmax(sums)) + 1)
+        if prof.region_growth:
+            region = ndimage.binary_dilation(region, structure=_EIGHT,
+                                             iterations=prof.region_growth)
         w = pressure[region]
         p = float(w.sum())
         force = p * prof.newton_per_unit

@@ -22,7 +22,7 @@ ep2:
   k_contact: 4.0
 ep3:
   amplitude_rad_s: 0.15
-  period_s: 3.0
+  period_s: 5.0
   cycles_per_axis: 2
   axes: [x, y, z]
   k_contact: 6.0
