@@ -1,1 +1,153 @@
-"""``tactcal calibrate``."""
+"""``tactcal calibrate``: run the procedure and write the tool frame."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from tactcal import __version__
+from tactcal.atomic import check_writable
+from tactcal.cli import app
+from tactcal.commands.common import (
+    RichReporter,
+    Setup,
+    err,
+    load_profiles,
+    open_devices,
+    pose_error,
+    pose_json,
+    print_json,
+    sim_world,
+)
+from tactcal.errors import InputError
+from tactcal.frames import rpy
+from tactcal.procedure import Calibration, CalibrationResult
+from tactcal.recording import NullRecorder
+
+
+def run_calibration(setup: Setup, recorder, reporter, velocity_noise: float = 0.0,  # noqa: ANN001
+                    seed: int = 0) -> CalibrationResult:
+    cal = Calibration(setup.robot, setup.sensor, setup.robot_profile, setup.sensor_profile,
+                      setup.procedure, recorder=recorder, reporter=reporter,
+                      velocity_noise_m_s=velocity_noise, noise_seed=seed)
+    return cal.run()
+
+
+@app.command()
+def calibrate(
+    sim: bool = typer.Option(False, "--sim", help="Use the built-in simulated robot and sensor."),
+    robot: str = typer.Option(None, "--robot", help="Robot URL, e.g. fri://0.0.0.0:49938?krc=ADDR"),
+    sensor: str = typer.Option(None, "--sensor", help="Sensor URL, e.g. serial:///dev/ttyACM0"),
+    output: Path = typer.Option(Path("tool_frame.yaml"), "-o", "--output",
+                                help="Tool-frame YAML to write."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output file."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    seed: int = typer.Option(0, "--seed", help="Simulation: draws the tool, object and teach-in."),
+    sim_noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
+    sim_tool: Path = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML."),
+    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
+    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
+    procedure: str = typer.Option("default", "--procedure", help="Procedure profile."),
+    overrides: list[str] = typer.Option([], "--set", help="Procedure override KEY=VALUE, "
+                                        "e.g. --set estimators.gamma_r=2.0 (repeatable)."),
+) -> None:
+    """Calibrate the tactile tool's transform on the flange by touch."""
+    if sim and (robot or sensor):
+        raise InputError("--sim replaces --robot/--sensor; give one or the other")
+    if not sim and not (robot and sensor):
+        raise InputError("give --sim, or both --robot URL and --sensor URL")
+    if not sim and (sim_tool or sim_noise != "realistic"):
+        raise InputError("--sim-tool and --sim-noise only apply with --sim")
+    check_writable(output, force)  # before any motion, not after
+    setup = load_profiles(profile, sensor_profile, procedure, overrides)
+    if sim:
+        setup.world = sim_world(setup, seed, sim_noise, sim_tool)
+        robot, sensor = "sim://", "sim://"
+    recorder = NullRecorder()
+    reporter = RichReporter(err)
+    t_wall = time.monotonic()
+    try:
+        open_devices(setup, robot, sensor)
+        result = run_calibration(setup, recorder, reporter,
+                                 velocity_noise=0.001 if sim and sim_noise == "paper" else 0.0,
+                                 seed=seed)
+    finally:
+        recorder.close()
+        setup.close()
+    wall = time.monotonic() - t_wall
+    frame = result.frame
+    frame.provenance.update({
+        "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "command": shlex.join(["tactcal", *sys.argv[1:]]),
+        "devices": setup.devices,
+        "recording": recorder.path,
+    })
+    if sim:
+        frame.provenance["simulation"] = {"seed": seed, "noise": sim_noise,
+                                          "sim_tool": str(sim_tool) if sim_tool else None}
+    frame.save(output, force=force)
+    truth = setup.world.e_T_s if setup.world is not None else None
+    _print_summary(result, truth, output, wall)
+    if json_out:
+        out = {
+            "tactcal_version": __version__,
+            "output": str(output),
+            "frame": {**pose_json(frame.T), "rpy_rad": frame.rpy.tolist(),
+                      "parent_frame": frame.parent_frame, "child_frame": frame.child_frame,
+                      "std_translation_m": frame.quality["std_translation_m"],
+                      "std_rotation_rad": frame.quality["std_rotation_rad"]},
+            "online": pose_json(np.block([[result.online_R_es, result.online_r_es[:, None]],
+                                          [np.zeros((1, 3)), np.ones((1, 1))]])),
+            "batch_rms_residual_m": result.batch.rms_m,
+            "robot_time_s": result.robot_time_s,
+            "wall_time_s": wall,
+            "ticks": result.ticks,
+            "phases": result.phases,
+            "warnings": result.warnings,
+            "recording": recorder.path,
+        }
+        if truth is not None:
+            out["truth"] = pose_json(truth)
+            out["error"] = pose_error(frame.T, truth)
+            online_T = np.eye(4)
+            online_T[:3, :3], online_T[:3, 3] = result.online_R_es, result.online_r_es
+            out["online_error"] = pose_error(online_T, truth)
+        print_json(out)
+
+
+def _print_summary(result: CalibrationResult, truth: np.ndarray | None, output: Path,
+                   wall: float) -> None:
+    T = result.frame.T
+    std_t = np.array(result.frame.quality["std_translation_m"]) * 1000
+    std_r = np.degrees(result.frame.quality["std_rotation_rad"])
+    table = Table(title=f"e_T_s: {result.frame.parent_frame} -> {result.frame.child_frame}")
+    table.add_column("")
+    for name in ("x", "y", "z"):
+        table.add_column(name, justify="right")
+    table.add_row("translation (mm)", *[f"{v * 1000:.3f}" for v in T[:3, 3]])
+    table.add_row("  1-sigma (mm)", *[f"{v:.3f}" for v in std_t])
+    table.add_row("rotation rpy (deg)", *[f"{v:.3f}" for v in np.degrees(rpy(T[:3, :3]))])
+    table.add_row("  1-sigma (deg)", *[f"{v:.4f}" for v in std_r])
+    table.add_row("online (paper) (mm)", *[f"{v * 1000:.3f}" for v in result.online_r_es])
+    if truth is not None:
+        table.add_row("truth (mm)", *[f"{v * 1000:.3f}" for v in truth[:3, 3]])
+        table.add_row("truth rpy (deg)", *[f"{v:.3f}" for v in np.degrees(rpy(truth[:3, :3]))])
+    err.print(table)
+    if truth is not None:
+        e = pose_error(T, truth)
+        R_on = result.online_R_es
+        e_on = pose_error(np.block([[R_on, result.online_r_es[:, None]], [np.zeros((1, 3)), 1]]),
+                          truth)
+        err.print(f"error vs truth: refined {e['translation_m'] * 1000:.3f} mm, "
+                  f"{np.degrees(e['rotation_rad']):.4f} deg; online (paper) "
+                  f"{e_on['translation_m'] * 1000:.3f} mm, {np.degrees(e_on['rotation_rad']):.4f} deg")
+    err.print(f"batch residual {result.batch.rms_m * 1000:.3f} mm rms over "
+              f"{result.batch.n_samples} samples; robot moved {result.robot_time_s:.1f} s "
+              f"({wall:.1f} s wall)")
+    err.print(f"wrote {output}")

@@ -112,8 +112,16 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
     J = _jacobian(th, R0, p_e, R_e, c)
     dof = max(1, res.size - 9)
     s2 = float(np.sum(res**2) / dof)
+    # Successive samples share their errors (a centroid bias lasts while the contact stays on
+    # a taxel), so the white-noise covariance is too confident: scale it by N / N_eff from the
+    # residuals' lag-1 autocorrelation.
+    r0c = res - res.mean(axis=0)
+    denom = float(np.sum(r0c * r0c))
+    rho = float(np.sum(r0c[1:] * r0c[:-1]) / denom) if denom > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.999)
+    inflation = (1 + rho) / (1 - rho)
     try:
-        cov9 = s2 * np.linalg.inv(J.T @ J)
+        cov9 = inflation * s2 * np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         cov9 = np.full((9, 9), np.inf)
     # reorder (rot, trans) -> REP-103 (trans, rot)

@@ -1,0 +1,136 @@
+"""What the commands share: profiles and devices from options, the Rich reporter, JSON output."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from tactcal.devices import Robot, TactileSensor
+from tactcal.errors import InputError
+from tactcal.frames import quat_xyzw, rotation_angle
+from tactcal.profile import (
+    ProcedureProfile,
+    RobotProfile,
+    SensorProfile,
+    load_procedure,
+    load_robot,
+    load_sensor,
+)
+from tactcal.registry import DeviceContext, open_robot, open_sensor
+from tactcal.sim.world import NOISE_MODELS, SimWorld
+
+err = Console(stderr=True, highlight=False)
+
+
+@dataclass
+class Setup:
+    robot_profile: RobotProfile
+    sensor_profile: SensorProfile
+    procedure: ProcedureProfile
+    robot: Robot | None = None
+    sensor: TactileSensor | None = None
+    world: SimWorld | None = None
+    stoppers: list = field(default_factory=list)  # emulators to stop at the end
+    devices: dict = field(default_factory=dict)  # URLs, for provenance
+
+    def close(self) -> None:
+        for dev in (self.robot, self.sensor):
+            if dev is not None:
+                try:
+                    dev.close()
+                except Exception as exc:  # noqa: BLE001 - closing must not hide the real error
+                    err.print(f"[yellow]warning:[/] closing a device: {exc}")
+        for stop in reversed(self.stoppers):
+            stop()
+
+
+def load_profiles(robot: str, sensor: str, procedure: str, overrides: list[str]) -> Setup:
+    return Setup(load_robot(robot), load_sensor(sensor), load_procedure(procedure, overrides))
+
+
+def sim_world(setup: Setup, seed: int, noise: str, sim_tool: Path | None) -> SimWorld:
+    if noise not in NOISE_MODELS:
+        raise InputError(f"--sim-noise: '{noise}' is not one of {', '.join(NOISE_MODELS)}")
+    true_tool = None
+    if sim_tool is not None:
+        from tactcal.toolframe import load
+
+        true_tool = load(sim_tool).T
+    return SimWorld(setup.robot_profile, setup.sensor_profile, seed=seed, noise=noise,
+                    true_tool=true_tool)
+
+
+def open_devices(setup: Setup, robot_url: str, sensor_url: str) -> None:
+    ctx = DeviceContext(setup.robot_profile, setup.sensor_profile, setup.world)
+    setup.robot = open_robot(robot_url, ctx)
+    setup.sensor = open_sensor(sensor_url, ctx)
+    setup.devices = {"robot": robot_url, "sensor": sensor_url}
+
+
+class RichReporter:
+    """The procedure's progress on stderr: one bar per phase, warnings as they come."""
+
+    def __init__(self, console: Console = err, enabled: bool = True) -> None:
+        self.console = console
+        self.enabled = enabled and console.is_terminal
+        self._progress: Progress | None = None
+        self._task = None
+
+    def phase(self, name: str, text: str) -> None:
+        if not self.enabled:
+            self.console.print(f"[bold]{text}[/]")
+            return
+        self._stop()
+        self._progress = Progress(TextColumn("{task.description}"), BarColumn(),
+                                  TimeElapsedColumn(), console=self.console, transient=False)
+        self._progress.start()
+        self._task = self._progress.add_task(text, total=1.0)
+
+    def progress(self, fraction: float) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=fraction)
+
+    def phase_done(self, name: str, summary: dict) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=1.0)
+            self._stop()
+
+    def warn(self, text: str) -> None:
+        self._stop()
+        self.console.print(f"[yellow]warning:[/] {text}")
+
+    def _stop(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None
+
+
+def pose_json(T: np.ndarray) -> dict:
+    return {"translation_m": [float(v) for v in T[:3, 3]],
+            "quaternion_xyzw": [float(v) for v in quat_xyzw(T[:3, :3])]}
+
+
+def pose_error(T: np.ndarray, T_true: np.ndarray) -> dict:
+    return {"translation_m": float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+            "rotation_rad": rotation_angle(T[:3, :3], T_true[:3, :3])}
+
+
+def print_json(obj: dict) -> None:
+    sys.stdout.write(json.dumps(obj, default=_jsonable) + "\n")
+    sys.stdout.flush()
+
+
+def _jsonable(o):  # noqa: ANN001, ANN202 - json hook
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
