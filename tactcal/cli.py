@@ -29,12 +29,12 @@ sim_app = typer.Typer(help="Emulated devices on this machine (KRC over UDP, sens
 app.add_typer(bench_app, name="bench")
 app.add_typer(sim_app, name="sim")
 
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
 
 
 def _register() -> None:
     # each module adds its commands to app / bench_app / sim_app
-    from tactcal.commands import calibrate  # noqa: F401
+    from tactcal.commands import bench_accuracy, calibrate  # noqa: F401
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ from tactcal.profile import (
 from tactcal.registry import DeviceContext, open_robot, open_sensor
 from tactcal.sim.world import NOISE_MODELS, SimWorld
 
-err = Console(stderr=True, highlight=False)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 
 @dataclass

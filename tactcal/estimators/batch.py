@@ -127,6 +127,7 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
     # reorder (rot, trans) -> REP-103 (trans, rot)
     order = [3, 4, 5, 0, 1, 2]
     cov = cov9[np.ix_(order, order)]
+    cov = 0.5 * (cov + cov.T)
     sigma = np.sqrt(s2)
     exc: dict = {"all": excitation(J, sigma)}
     if phases is not None:

@@ -1,0 +1,134 @@
+"""``tactcal bench accuracy``: calibrate on many seeds and compare with the truth and Table I.
+
+Two experiments:
+- ``realistic`` noise: the refined frame's error against the truth on every
+  seed (goal: under 0.5 mm and 0.3 deg on every one);
+- ``paper`` noise (N(0, 0.001) m/s on the velocities the online estimators
+  use, as the paper's simulation): the paper's online estimators alone, in
+  the paper's statistics: per run, the mean deviation from the truth and the
+  standard deviation over the stable stage (the second half of the last EP2's
+  normal updates, the second half of EP3's translation updates), averaged
+  over the runs, next to Table I.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from tactcal.cli import bench_app
+from tactcal.commands.common import err, print_json
+
+TABLE_I = {"normal_dev": [0.0002, 0.0027, 0.004], "normal_std": [0.0256, 0.0228, 0.0111],
+           "translation_dev_mm": [-0.9, 0.6, 0.2], "translation_std_mm": [1.5, 1.2, 1.4]}
+
+
+def one_trial(args: tuple[int, str, str]) -> dict:
+    """One simulated calibration; returns errors and the online estimators' statistics."""
+    from tactcal.commands.common import load_profiles, open_devices, sim_world
+    from tactcal.frames import rotation_angle
+    from tactcal.procedure import Calibration
+
+    seed, noise, profile = args
+    setup = load_profiles(profile, "myrmex16", "default", [])
+    setup.world = sim_world(setup, seed, noise, None)
+    open_devices(setup, "sim://", "sim://")
+    cal = Calibration(setup.robot, setup.sensor, setup.robot_profile, setup.sensor_profile,
+                      setup.procedure, velocity_noise_m_s=0.001 if noise == "paper" else 0.0,
+                      noise_seed=seed)
+    try:
+        res = cal.run()
+    except Exception as exc:  # noqa: BLE001 - a failed seed is a result, reported as such
+        return {"seed": seed, "noise": noise, "failed": f"{type(exc).__name__}: {exc}"}
+    truth = setup.world.e_T_s
+    T = res.frame.T
+    out = {"seed": seed, "noise": noise, "failed": None,
+           "translation_mm": float(np.linalg.norm(T[:3, 3] - truth[:3, 3]) * 1000),
+           "rotation_deg": float(np.degrees(rotation_angle(T[:3, :3], truth[:3, :3]))),
+           "online_translation_mm": float(np.linalg.norm(res.online_r_es - truth[:3, 3]) * 1000),
+           "online_rotation_deg": float(np.degrees(rotation_angle(res.online_R_es,
+                                                                  truth[:3, :3]))),
+           "robot_time_s": res.robot_time_s}
+    est = res.estimator
+    nt = est.normal_trace
+    ph = np.array(nt.phase)
+    last_ep2 = np.flatnonzero(ph == "ep2")
+    if len(last_ep2):
+        # the last EP2 run: its updates form the final contiguous block of "ep2"
+        stop = last_ep2[-1] + 1
+        start = stop
+        while start > 0 and ph[start - 1] == "ep2":
+            start -= 1
+        vals = np.array(nt.value[start:stop])
+        stable = vals[len(vals) // 2:]
+        out["normal_dev"] = (stable.mean(axis=0) - truth[:3, 2]).tolist()
+        out["normal_std"] = stable.std(axis=0).tolist()
+    tt = np.array(est.translation_trace.value)
+    if len(tt):
+        stable = tt[len(tt) // 2:]
+        out["translation_dev_mm"] = ((stable.mean(axis=0) - truth[:3, 3]) * 1000).tolist()
+        out["translation_std_mm"] = (stable.std(axis=0) * 1000).tolist()
+    return out
+
+
+def run_trials(trials: int, noise: str, profile: str, jobs: int) -> list[dict]:
+    args = [(seed, noise, profile) for seed in range(trials)]
+    if jobs <= 1:
+        return [one_trial(a) for a in args]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(one_trial, args))
+
+
+@bench_app.command("accuracy")
+def bench_accuracy(
+    trials: int = typer.Option(20, "--trials", min=1, help="Seeds 0..N-1 per noise model."),
+    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile."),
+    jobs: int = typer.Option(2, "--jobs", min=1, help="Parallel processes."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Accuracy over many simulated seeds, with the paper's Table I beside ours."""
+    real = run_trials(trials, "realistic", profile, jobs)
+    paper = run_trials(trials, "paper", profile, jobs)
+    ok = [r for r in real if not r["failed"]]
+    t = Table(title=f"refined frame vs truth, realistic noise, {trials} seeds")
+    for c in ("seed", "translation (mm)", "rotation (deg)", "online (mm)", "online (deg)"):
+        t.add_column(c, justify="right")
+    for r in real:
+        if r["failed"]:
+            t.add_row(str(r["seed"]), "FAILED", r["failed"][:40], "", "")
+        else:
+            t.add_row(str(r["seed"]), f"{r['translation_mm']:.3f}", f"{r['rotation_deg']:.4f}",
+                      f"{r['online_translation_mm']:.2f}", f"{r['online_rotation_deg']:.3f}")
+    err.print(t)
+    worst_t = max((r["translation_mm"] for r in ok), default=float("nan"))
+    worst_r = max((r["rotation_deg"] for r in ok), default=float("nan"))
+    passed = len(ok) == len(real) and worst_t < 0.5 and worst_r < 0.3
+    err.print(f"worst: {worst_t:.3f} mm, {worst_r:.4f} deg over {len(ok)}/{len(real)} seeds "
+              f"(goal < 0.5 mm and < 0.3 deg on every seed): {'PASS' if passed else 'FAIL'}")
+
+    pk = [r for r in paper if not r["failed"] and "normal_std" in r and "translation_std_mm" in r]
+    ours = {k: np.mean([r[k] for r in pk], axis=0).tolist() if pk else [float("nan")] * 3
+            for k in TABLE_I}
+    t2 = Table(title=f"online estimators, paper noise, {len(pk)}/{trials} runs (Table I beside)")
+    for c in ("statistic", "ours (x, y, z)", "Table I (x, y, z)", "ratio std"):
+        t2.add_column(c)
+    ratios = {}
+    for k, label in (("normal_dev", "normal: mean deviation"), ("normal_std", "normal: mean std"),
+                     ("translation_dev_mm", "r_es: mean deviation (mm)"),
+                     ("translation_std_mm", "r_es: mean std (mm)")):
+        ratio = ""
+        if k.endswith("std") or k.endswith("std_mm"):
+            ratios[k] = (np.array(ours[k]) / np.array(TABLE_I[k])).tolist()
+            ratio = ", ".join(f"{v:.2f}" for v in ratios[k])
+        t2.add_row(label, ", ".join(f"{v:.4f}" for v in ours[k]),
+                   ", ".join(f"{v:.4f}" for v in TABLE_I[k]), ratio)
+    err.print(t2)
+    within = all(0.5 <= v <= 2.0 for vs in ratios.values() for v in vs)
+    err.print(f"spread within a factor of two of Table I: {'yes' if within else 'no'}")
+    if json_out:
+        print_json({"realistic": real, "paper": paper, "paper_summary": ours, "table_i": TABLE_I,
+                    "std_ratio": ratios, "passed": passed, "paper_within_factor_two": within})
+    raise typer.Exit(0 if passed else 1)

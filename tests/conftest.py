@@ -1,0 +1,36 @@
+"""Shared fixtures: profiles, and one simulated calibration per seed for the session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tactcal.profile import load_procedure, load_robot, load_sensor
+
+
+@pytest.fixture(scope="session")
+def profiles():
+    return load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")
+
+
+def simulate(seed: int, noise: str = "realistic", robot: str = "lwr4plus"):
+    """Run a whole calibration on the in-process simulation; returns (result, world)."""
+    from tactcal.drivers.sim import robot_from_url, sensor_from_url
+
+    from tactcal.procedure import Calibration
+    from tactcal.registry import DeviceContext
+    from tactcal.sim.world import SimWorld
+
+    rp, sp, pp = load_robot(robot), load_sensor("myrmex16"), load_procedure("default")
+    world = SimWorld(rp, sp, seed=seed, noise=noise)
+    ctx = DeviceContext(rp, sp, world)
+    cal = Calibration(robot_from_url("sim://", ctx), sensor_from_url("sim://", ctx), rp, sp, pp,
+                      velocity_noise_m_s=0.001 if noise == "paper" else 0.0, noise_seed=seed)
+    return cal.run(), world
+
+
+def pose_errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    from tactcal.frames import rotation_angle
+
+    return (float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+            rotation_angle(T[:3, :3], T_true[:3, :3]))

@@ -1,0 +1,68 @@
+"""The command line: the --json contract, no overwrite without --force, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def tactcal(*args, cwd):
+    return subprocess.run([sys.executable, "-c", "from tactcal.cli import main; main()", *args],
+                          cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cal")
+    r = tactcal("calibrate", "--sim", "--seed", "4", "--json", "-o", "tool.yaml", cwd=d)
+    return d, r
+
+
+def test_json_contract(calibrated):
+    d, r = calibrated
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)  # exactly one JSON object on stdout
+    assert len(out["frame"]["translation_m"]) == 3 and len(out["frame"]["quaternion_xyzw"]) == 4
+    assert len(out["truth"]["translation_m"]) == 3 and len(out["truth"]["quaternion_xyzw"]) == 4
+    assert out["error"]["translation_m"] < 0.5e-3 and out["error"]["rotation_rad"] < np.radians(0.3)
+    assert out["robot_time_s"] > 10
+    assert "wrote" in r.stderr  # human text on stderr
+
+
+def test_output_file_is_a_tool_frame(calibrated):
+    from tactcal.toolframe import load
+
+    d, r = calibrated
+    out = json.loads(r.stdout)
+    tf = load(d / "tool.yaml")
+    assert np.allclose(tf.translation, out["frame"]["translation_m"])
+    assert tf.parent_frame == "lwr_flange" and tf.child_frame == "tactile_tool"
+    assert tf.provenance["simulation"]["seed"] == 4
+
+
+def test_no_overwrite_without_force(calibrated):
+    d, _ = calibrated
+    before = (d / "tool.yaml").read_text()
+    r = tactcal("calibrate", "--sim", "-o", "tool.yaml", cwd=d)
+    assert r.returncode == 2 and "--force" in r.stderr and "Traceback" not in r.stderr
+    assert (d / "tool.yaml").read_text() == before
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["calibrate"], "--sim"),
+    (["calibrate", "--sim", "--procedure", "nope.yaml"], "nope.yaml"),
+    (["calibrate", "--sim", "--set", "servo.f_des_n=-2"], "servo.f_des_n"),
+    (["calibrate", "--sim", "--sim-noise", "loud"], "--sim-noise"),
+    (["calibrate", "--robot", "warp://x", "--sensor", "sim://"], "warp"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
+    r = tactcal(*args, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert not list(tmp_path.glob("*.yaml"))
+
+
+import numpy as np  # noqa: E402  (used by the contract test)

@@ -1,0 +1,36 @@
+"""The whole procedure in simulation, on several seeds and arms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import pose_errors, simulate
+
+
+@pytest.mark.parametrize("seed", [5, 11])
+def test_calibration_meets_accuracy_on_seeds(seed):
+    res, world = simulate(seed)
+    dt, dr = pose_errors(res.frame.T, world.e_T_s)
+    assert dt < 0.5e-3 and np.degrees(dr) < 0.3
+    # the paper's online estimators also land near the truth, less precisely
+    assert np.linalg.norm(res.online_r_es - world.e_T_s[:3, 3]) < 0.01
+    names = [p["phase"] for p in res.phases]
+    assert names[:6] == ["teach_in", "settle", "ep1", "goto", "ep3", "ep2"] and names[-1] == "retreat"
+    assert res.frame.parent_frame == "lwr_flange"
+
+
+def test_calibration_on_panda():
+    res, world = simulate(2, robot="panda")
+    dt, dr = pose_errors(res.frame.T, world.e_T_s)
+    assert dt < 0.5e-3 and np.degrees(dr) < 0.3
+    assert res.frame.parent_frame == "panda_link8"
+
+
+def test_estimators_never_see_the_truth():
+    """The procedure's inputs are the drivers' outputs only: no world object reaches them."""
+    import tactcal.estimators.pipeline as pipeline
+    import tactcal.procedure as procedure
+
+    for mod in (pipeline, procedure):
+        src = open(mod.__file__).read()
+        assert "tactcal.sim" not in src and "e_T_s =" not in src
