@@ -15,13 +15,22 @@ File format ``tactcal/tool_frame`` version 1::
     quality: {...}                    # residuals, excitation, online vs refined
     provenance: {...}                 # tactcal version, profiles, devices or seed, time
 
-Loading: ``tactcal.toolframe.load(path)`` returns a :class:`ToolFrame`
-(``.T`` is the 4 x 4 ``e_T_s``, ``.covariance`` the 6 x 6). The matrix,
-quaternion and rpy must agree (to 1e-6) or the file is refused.
+Loading::
+
+    from tactcal.toolframe import load
+    tf = load("tool.yaml")        # raises ToolFrameError (an InputError) on a bad file
+    tf.T                          # 4 x 4 e_T_s (from translation_m and quaternion_xyzw)
+    tf.covariance                 # 6 x 6, REP-103 order
+    tf.parent_frame, tf.child_frame, tf.translation, tf.quaternion_xyzw, tf.rpy
+
+The quaternion and translation are the source of truth; the matrix and rpy,
+when present, must agree with them (rotation to 1e-6, translation to 1e-9) or
+the file is refused. Every refusal is one line naming the file and the key.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,20 +41,50 @@ import yaml
 
 from tactcal.atomic import atomic_write
 from tactcal.errors import InputError
-from tactcal.frames import R_from_quat, R_from_rpy, make_T, orthonormalize, quat_xyzw, rpy
+from tactcal.frames import R_from_quat, R_from_rpy, make_T, orthonormalize, quat_xyzw
 
 FORMAT = "tactcal/tool_frame"
 VERSION = 1
-NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# URDF / TF frame names: also what keeps a name from carrying XML into an export.
+# Used with fullmatch: "$" alone would let a trailing newline through.
+NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+ROT_TOL = 1e-6      # matrix / rpy against the quaternion
+TRANS_TOL = 1e-9    # matrix translation against translation_m (m)
 
 
 class ToolFrameError(InputError):
     """A tool-frame file that cannot be used; one line for the operator."""
 
 
+def valid_name(name: object) -> bool:
+    """True for a usable frame / link name (letters, digits, underscore)."""
+    return isinstance(name, str) and NAME_RE.fullmatch(name) is not None
+
+
+def rpy_exact(R: np.ndarray) -> np.ndarray:
+    """URDF roll, pitch, yaw of ``R = Rz(yaw) Ry(pitch) Rx(roll)``, exact to rounding.
+
+    SciPy's ``as_euler`` loses about 1e-7 near pitch = +-90 deg; here pitch comes
+    from atan2 (well conditioned everywhere) and roll is solved after yaw, so the
+    rebuilt matrix matches ``R`` to ~1e-15 even at gimbal lock.
+    """
+    R = np.asarray(R, dtype=float)
+    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    yaw = math.atan2(R[1, 0], R[0, 0])  # ill-defined at lock; roll absorbs its error
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    Rzy = np.array([[cy * cp, -sy, cy * sp], [sy * cp, cy, sy * sp], [-sp, 0.0, cp]])
+    M = Rzy.T @ R  # = Rx(roll)
+    roll = math.atan2(M[2, 1], M[1, 1])
+    return np.array([roll, pitch, yaw])
+
+
 @dataclass
 class ToolFrame:
-    """``e_T_s``: the sensor frame (child) in the flange frame (parent)."""
+    """``e_T_s``: the sensor frame (child) in the flange frame (parent).
+
+    ``T`` is the 4 x 4 homogeneous transform, ``covariance`` the 6 x 6 of
+    (x, y, z, rotX, rotY, rotZ) in the parent frame (m, rad).
+    """
 
     T: np.ndarray
     parent_frame: str
@@ -56,19 +95,23 @@ class ToolFrame:
 
     @property
     def translation(self) -> np.ndarray:
+        """``r_es`` (m), in the parent frame."""
         return self.T[:3, 3].copy()
 
     @property
     def rotation(self) -> np.ndarray:
+        """``e_R_s``."""
         return self.T[:3, :3].copy()
 
     @property
     def quaternion_xyzw(self) -> np.ndarray:
+        """``e_R_s`` as [x, y, z, w], w >= 0."""
         return quat_xyzw(self.T[:3, :3])
 
     @property
     def rpy(self) -> np.ndarray:
-        return rpy(self.T[:3, :3])
+        """URDF roll, pitch, yaw (rad) of ``e_R_s``."""
+        return rpy_exact(self.T[:3, :3])
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -86,10 +129,14 @@ class ToolFrame:
         }
 
     def to_yaml(self) -> str:
+        # PyYAML writes floats with repr(), so every value reads back bit for bit
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
 
     def save(self, path: Path, force: bool = False) -> None:
-        atomic_write(Path(path), self.to_yaml(), force=force)
+        """Write the YAML file atomically; refuse to write one :func:`load` would refuse."""
+        text = self.to_yaml()
+        from_dict(yaml.safe_load(text), str(path))
+        atomic_write(Path(path), text, force=force)
 
 
 def _plain(obj: Any) -> Any:
@@ -105,76 +152,112 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def _vec(d: dict, key: str, n: int, where: str) -> np.ndarray:
-    v = d.get(key)
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ToolFrameError(f"{where}: {key}: must be a list of {n} numbers") from None
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise ToolFrameError(f"{where}: {key}: must be a list of {n} finite numbers")
+def _is_number(v: Any) -> bool:
+    # bool is an int in Python, and "1.0" would pass np.asarray(float): refuse both
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _array(d: dict, key: str, shape: tuple[int, ...], where: str) -> np.ndarray:
+    """``d[key]`` as a finite float array of ``shape``, from YAML lists of numbers only."""
+    what = (f"a list of {shape[0]} numbers" if len(shape) == 1
+            else f"{shape[0]} rows of {shape[1]} numbers")
+    if key not in d or d[key] is None:
+        raise ToolFrameError(f"{where}: {key}: missing (expected {what})")
+    v = d[key]
+    rows = v if len(shape) == 2 and isinstance(v, list) else [v]
+    ok = isinstance(v, list) and all(
+        isinstance(r, list) and len(r) == shape[-1] and all(_is_number(x) for x in r)
+        for r in rows) and len(v) == shape[0]
+    if not ok:
+        hint = ""
+        flat = [x for r in rows if isinstance(r, list) for x in r]
+        bad = next((x for x in flat if isinstance(x, str)), None)
+        if bad is not None:
+            try:
+                float(bad)
+                hint = f" ({bad!r} is read as text: YAML wants a dot, e.g. 1.0e-5, not 1e-5)"
+            except ValueError:
+                hint = f" ({bad!r} is not a number)"
+        raise ToolFrameError(f"{where}: {key}: must be {what}{hint}")
+    a = np.asarray(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise ToolFrameError(f"{where}: {key}: must be finite numbers (no .inf or .nan)")
     return a
 
 
 def from_dict(d: Any, where: str = "tool frame") -> ToolFrame:
-    """Validate a parsed tool-frame mapping."""
+    """Validate a parsed tool-frame mapping; every refusal is one line."""
     if not isinstance(d, dict):
         raise ToolFrameError(f"{where}: not a tool-frame file (expected a YAML mapping)")
     if d.get("format") != FORMAT:
         raise ToolFrameError(f"{where}: format: expected '{FORMAT}', got {d.get('format')!r}")
-    if d.get("version") != VERSION:
-        raise ToolFrameError(f"{where}: version: {d.get('version')!r} is not supported (this "
+    version = d.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or version != VERSION:
+        raise ToolFrameError(f"{where}: version: {version!r} is not supported (this "
                              f"tactcal reads version {VERSION})")
     for key in ("parent_frame", "child_frame"):
         name = d.get(key)
-        if not isinstance(name, str) or not NAME_RE.match(name):
+        if not valid_name(name):
             raise ToolFrameError(f"{where}: {key}: {name!r} is not a valid frame name "
                                  "(letters, digits, underscore; not starting with a digit)")
-    t = _vec(d, "translation_m", 3, where)
-    q = _vec(d, "quaternion_xyzw", 4, where)
+    if d["parent_frame"] == d["child_frame"]:
+        raise ToolFrameError(f"{where}: child_frame: must differ from parent_frame")
+    t = _array(d, "translation_m", (3,), where)
+    q = _array(d, "quaternion_xyzw", (4,), where)
     if abs(np.linalg.norm(q) - 1.0) > 1e-6:
         raise ToolFrameError(f"{where}: quaternion_xyzw: not a unit quaternion (norm "
                              f"{np.linalg.norm(q):.6f})")
-    R = R_from_quat(q)
-    if "rpy_rad" in d:
-        Rr = R_from_rpy(_vec(d, "rpy_rad", 3, where))
-        if np.max(np.abs(Rr - R)) > 1e-6:
+    R = orthonormalize(R_from_quat(q))
+    if d.get("rpy_rad") is not None:
+        Rr = R_from_rpy(_array(d, "rpy_rad", (3,), where))
+        if np.max(np.abs(Rr - R)) > ROT_TOL:
             raise ToolFrameError(f"{where}: rpy_rad and quaternion_xyzw disagree")
-    if "matrix" in d:
-        try:
-            M = np.asarray(d["matrix"], dtype=float)
-        except (TypeError, ValueError):
-            raise ToolFrameError(f"{where}: matrix: must be 4 rows of 4 numbers") from None
-        if M.shape != (4, 4):
-            raise ToolFrameError(f"{where}: matrix: must be 4 rows of 4 numbers")
-        if np.max(np.abs(M[:3, :3] - R)) > 1e-6 or np.max(np.abs(M[:3, 3] - t)) > 1e-9:
+    if d.get("matrix") is not None:
+        M = _array(d, "matrix", (4, 4), where)
+        if np.max(np.abs(M[3] - [0.0, 0.0, 0.0, 1.0])) > 0.0:
+            raise ToolFrameError(f"{where}: matrix: last row must be [0, 0, 0, 1]")
+        if np.max(np.abs(M[:3, :3] - R)) > ROT_TOL or np.max(np.abs(M[:3, 3] - t)) > TRANS_TOL:
             raise ToolFrameError(f"{where}: matrix disagrees with translation_m/quaternion_xyzw")
     cov = np.zeros((6, 6))
     if d.get("covariance") is not None:
-        try:
-            cov = np.asarray(d["covariance"], dtype=float)
-        except (TypeError, ValueError):
-            raise ToolFrameError(f"{where}: covariance: must be 6 rows of 6 numbers") from None
-        if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
-            raise ToolFrameError(f"{where}: covariance: must be 6 rows of 6 finite numbers")
-    return ToolFrame(T=make_T(orthonormalize(R), t), parent_frame=d["parent_frame"],
+        cov = _array(d, "covariance", (6, 6), where)
+        scale = max(float(np.max(np.abs(cov))), 1e-300)
+        if np.max(np.abs(cov - cov.T)) > 1e-9 * scale:
+            raise ToolFrameError(f"{where}: covariance: not symmetric")
+        if np.min(np.linalg.eigvalsh(cov)) < -1e-9 * scale:
+            raise ToolFrameError(f"{where}: covariance: not positive semi-definite")
+    for key in ("quality", "provenance"):
+        if d.get(key) is not None and not isinstance(d[key], dict):
+            raise ToolFrameError(f"{where}: {key}: must be a mapping")
+    return ToolFrame(T=make_T(R, t), parent_frame=d["parent_frame"],
                      child_frame=d["child_frame"], covariance=cov,
                      quality=d.get("quality") or {}, provenance=d.get("provenance") or {})
 
 
 def load(path: str | Path) -> ToolFrame:
-    """Read and check a tool-frame YAML file."""
+    """Read and check a tool-frame YAML file.
+
+    Returns a :class:`ToolFrame`: ``.T`` (4 x 4 ``e_T_s``) and ``.covariance``
+    (6 x 6). Raises :class:`ToolFrameError` with a one-line message on any
+    problem (missing file, not YAML, wrong format or version, bad values).
+    """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ToolFrameError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ToolFrameError(f"{path}: cannot read ({exc})") from None
+    except IsADirectoryError:
+        raise ToolFrameError(f"{path}: is a directory, not a tool-frame file") from None
+    except OSError as exc:
+        raise ToolFrameError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ToolFrameError(f"{path}: not a text file (not UTF-8)") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}:" if mark else ""
-        raise ToolFrameError(f"{path}:{where} not valid YAML") from None
+        problem = getattr(exc, "problem", None)
+        raise ToolFrameError(f"{path}:{where} not valid YAML"
+                             + (f" ({problem})" if problem else "")) from None
     return from_dict(data, str(path))

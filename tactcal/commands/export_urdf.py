@@ -1,0 +1,71 @@
+"""``tactcal export-urdf``: a tool-frame YAML as URDF, merged URDF, xacro or ROS 2 command."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from tactcal.atomic import atomic_write, check_writable
+from tactcal.cli import app, err_console
+from tactcal.errors import InputError
+
+
+@app.command("export-urdf")
+def export_urdf(
+    tool: Path = typer.Argument(..., metavar="TOOL.yaml",
+                                help="Tool-frame YAML written by tactcal calibrate."),
+    output: Path | None = typer.Option(
+        None, "-o", "--output", metavar="FILE",
+        help="Write here (atomically) instead of printing to stdout."),
+    force: bool = typer.Option(False, "--force", help="Replace FILE if it exists."),
+    robot_urdf: Path | None = typer.Option(
+        None, "--robot-urdf", metavar="ARM.urdf",
+        help="Write the arm's URDF with the tool appended to its flange link."),
+    xacro: bool = typer.Option(False, "--xacro",
+                               help="Write a xacro macro with parent and prefix parameters."),
+    ros2_static_tf: bool = typer.Option(
+        False, "--ros2-static-tf",
+        help="Write the ROS 2 static_transform_publisher command instead of URDF."),
+    pad: bool = typer.Option(True, "--pad/--no-pad",
+                             help="Add the sensor pad as a box visual and collision."),
+    sensor: str = typer.Option("myrmex16", "--sensor", metavar="PROFILE",
+                               help="Sensor profile (name or YAML) giving the pad's size."),
+    pad_thickness_mm: float = typer.Option(4.0, "--pad-thickness-mm",
+                                           help="Box thickness behind the sensing surface."),
+    child: str | None = typer.Option(
+        None, "--child", metavar="NAME",
+        help="Tool link name (default: the YAML's child_frame, normally tactile_tool)."),
+) -> None:
+    """Export a calibrated tool frame as URDF; every URDF is checked by loading it back."""
+    from tactcal import toolframe, urdf_export  # Pinocchio is heavy: load it only here
+    from tactcal.profile import load_sensor
+
+    if sum([robot_urdf is not None, xacro, ros2_static_tf]) > 1:
+        raise InputError("choose at most one of --robot-urdf, --xacro, --ros2-static-tf")
+    if output is not None:
+        check_writable(output, force)  # before any work, so nothing is done for nothing
+    frame = toolframe.load(tool)
+
+    if ros2_static_tf:
+        text = urdf_export.ros2_static_tf_command(frame, child) + "\n"
+        summary = "ROS 2 static_transform_publisher command"
+    else:
+        box = None
+        if pad:
+            if not 0.0 < pad_thickness_mm <= 100.0:
+                raise InputError(f"--pad-thickness-mm {pad_thickness_mm:g}: must be in (0, 100]")
+            box = urdf_export.PadBox.from_sensor(load_sensor(sensor), pad_thickness_mm / 1000.0)
+        kind = "merged" if robot_urdf is not None else "xacro" if xacro else "fragment"
+        result = urdf_export.export(frame, kind, robot_urdf=robot_urdf, child=child, pad=box)
+        text = result.text
+        summary = (f"{kind} URDF, link {result.child}; checked ({result.how}): "
+                   f"largest difference {result.error:.1e}")
+
+    if output is None:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        atomic_write(output, text, force=force)
+        err_console.print(f"wrote {output}: {summary}", highlight=False, soft_wrap=True)
