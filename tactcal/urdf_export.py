@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from tactcal.errors import InputError, TactcalError
+from tactcal.frames import R_from_quat
 from tactcal.profile import SensorProfile
 from tactcal.toolframe import ToolFrame, rpy_exact, valid_name
 
@@ -220,11 +221,19 @@ def xacro_macro(frame: ToolFrame, child: str | None = None, pad: PadBox | None =
     )
 
 
-def ros2_static_tf_command(frame: ToolFrame, child: str | None = None) -> str:
-    """The ROS 2 (Humble or later) command that publishes ``e_T_s`` as a static TF."""
+def ros2_static_tf_command(frame: ToolFrame, child: str | None = None,
+                           quaternion_xyzw: Sequence[float] | None = None) -> str:
+    """The ROS 2 (Humble or later) command that publishes ``e_T_s`` as a static TF.
+
+    ``quaternion_xyzw``: the file's own numbers, to print them digit for digit
+    (the frame's rotation gives the same quaternion to ~1e-16).
+    """
     parent, child = _checked_names(frame, child)
     x, y, z = frame.translation
-    qx, qy, qz, qw = frame.quaternion_xyzw
+    q = frame.quaternion_xyzw if quaternion_xyzw is None else np.asarray(quaternion_xyzw, float)
+    if q.shape != (4,) or np.max(np.abs(R_from_quat(q) - frame.rotation)) > 1e-6:
+        raise InputError("quaternion_xyzw: does not match the tool frame's rotation")
+    qx, qy, qz, qw = q
     return ("ros2 run tf2_ros static_transform_publisher "
             f"--x {_f(x)} --y {_f(y)} --z {_f(z)} "
             f"--qx {_f(qx)} --qy {_f(qy)} --qz {_f(qz)} --qw {_f(qw)} "

@@ -281,6 +281,8 @@ def test_ros2_command_carries_the_exact_numbers() -> None:
     assert [float(opts[k]) for k in ("--x", "--y", "--z")] == list(tf.translation)
     assert [float(opts[k]) for k in ("--qx", "--qy", "--qz", "--qw")] == list(tf.quaternion_xyzw)
     assert (opts["--frame-id"], opts["--child-frame-id"]) == ("lwr_flange", "pad")
+    with pytest.raises(InputError, match="does not match"):
+        ue.ros2_static_tf_command(tf, quaternion_xyzw=[0.0, 0.0, 0.0, 1.0])
 
 
 # --------------------------------------------------------------------------- the command
@@ -337,7 +339,15 @@ def test_cli_xacro_and_ros2(tool_yaml, monkeypatch, capsys) -> None:
     code, out, _ = _cli(monkeypatch, capsys, "export-urdf", str(tool_yaml), "--xacro")
     assert code == 0 and out == ue.xacro_macro(load(tool_yaml), pad=_pad())
     code, out, _ = _cli(monkeypatch, capsys, "export-urdf", str(tool_yaml), "--ros2-static-tf")
-    assert code == 0 and out == ue.ros2_static_tf_command(load(tool_yaml)) + "\n"
+    assert code == 0
+    # the YAML's own numbers, digit for digit (what the docs' PyYAML one-liner prints too)
+    d = yaml.safe_load(tool_yaml.read_text())
+    opts = dict(zip(out.split()[4::2], out.split()[5::2], strict=True))
+    assert [opts[k] for k in ("--x", "--y", "--z")] == [repr(v) for v in d["translation_m"]]
+    assert [opts[k] for k in ("--qx", "--qy", "--qz", "--qw")] == [
+        repr(v) for v in d["quaternion_xyzw"]]
+    assert opts["--frame-id"] == d["parent_frame"]
+    assert opts["--child-frame-id"] == d["child_frame"]
 
 
 @pytest.mark.parametrize("extra,message", [

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import typer
+import yaml
 
 from tactcal.atomic import atomic_write, check_writable
 from tactcal.cli import app, err_console
@@ -49,7 +50,9 @@ def export_urdf(
     frame = toolframe.load(tool)
 
     if ros2_static_tf:
-        text = urdf_export.ros2_static_tf_command(frame, child) + "\n"
+        # the file's own quaternion (already checked by load), printed digit for digit
+        q = yaml.safe_load(tool.read_text(encoding="utf-8"))["quaternion_xyzw"]
+        text = urdf_export.ros2_static_tf_command(frame, child, q) + "\n"
         summary = "ROS 2 static_transform_publisher command"
     else:
         box = None
