@@ -8,6 +8,7 @@ failed (verify, doctor), 130 Ctrl-C.
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 import typer
@@ -32,9 +33,13 @@ app.add_typer(sim_app, name="sim")
 err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
 
 
+# each module adds its commands to app / bench_app / sim_app when imported
+COMMAND_MODULES = ["calibrate", "bench_accuracy", "export_urdf"]
+
+
 def _register() -> None:
-    # each module adds its commands to app / bench_app / sim_app
-    from tactcal.commands import bench_accuracy, calibrate  # noqa: F401
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"tactcal.commands.{name}")
 
 
 def main() -> None:
