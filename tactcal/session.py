@@ -1,0 +1,866 @@
+"""Session recordings (MCAP): write every raw stream of a run, and read it back.
+
+One run, one ``.mcap`` file. The authoritative channels, float64 exact:
+
+``/tactcal/tick``           tactcal_msgs/msg/Tick, CDR: one per control tick (the
+                            RobotState, the command sent, the phase, the seq of the
+                            tactile frame the tick used)
+``/tactcal/tactile_frame``  tactcal_msgs/msg/TactileFrame, CDR: each distinct frame once
+``/tactcal/metadata``       JSON: recorder facts, then the run's metadata
+``/tactcal/events``         JSON: phase starts and ends, warnings, faults, results
+``/sim/truth``              JSON, simulation only: the hidden truth. Only reports read it.
+
+Views for Foxglove / ``ros2 bag``-style tools (derived from the above, never read back):
+``/joint_states`` and ``/joint_command`` (sensor_msgs/msg/JointState),
+``/flange_pose`` (geometry_msgs/msg/PoseStamped), ``/tactile/image``
+(sensor_msgs/msg/Image, mono16).
+
+Crash safety: the recorder's calls only enqueue; a writer thread encodes and
+closes an MCAP chunk at least every ``flush_interval_s`` (0.2 s) of wall time,
+then fsyncs. A crash or power cut loses what was queued or in the open chunk:
+at most about ``flush_interval_s`` plus one fsync. Shorter chunks compress
+worse and cost one fsync each; 0.2 s keeps the loss under a quarter of a
+second at about five small writes a second.
+
+Reading (:func:`open_session`) checks every chunk's CRC and every tick's
+sequence number; a truncated, corrupted or foreign file raises
+:class:`SessionError` (an :class:`~tactcal.errors.InputError`, one line), and
+``allow_partial=True`` uses the readable prefix instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import io
+import json
+import math
+import os
+import queue
+import struct
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tactcal import __version__, cdr
+from tactcal.atomic import OutputExists, check_writable
+from tactcal.devices import ControlMode, RobotState, TactileFrame
+from tactcal.errors import DeviceError, InputError
+
+FORMAT = "tactcal-session"
+FORMAT_VERSION = 1
+
+TOPIC_TICK = "/tactcal/tick"
+TOPIC_FRAME = "/tactcal/tactile_frame"
+TOPIC_META = "/tactcal/metadata"
+TOPIC_EVENTS = "/tactcal/events"
+TOPIC_TRUTH = "/sim/truth"
+TOPIC_JOINTS = "/joint_states"
+TOPIC_COMMAND = "/joint_command"
+TOPIC_POSE = "/flange_pose"
+TOPIC_IMAGE = "/tactile/image"
+
+FLUSH_INTERVAL_S = 0.2
+_CHUNK_CAP = 8 << 20  # bytes: a size cap besides the time-based flush
+_MAGIC = b"\x89MCAP0\r\n"
+
+_JSON_SCHEMAS: dict[str, tuple[str, dict]] = {
+    TOPIC_META: ("tactcal.Metadata", {
+        "type": "object", "description": "Run metadata: profiles, version, arguments, seed"}),
+    TOPIC_EVENTS: ("tactcal.Event", {
+        "type": "object", "required": ["host_time", "kind", "text"],
+        "properties": {"host_time": {"type": "number"}, "kind": {"type": "string"},
+                       "text": {"type": "string"}, "data": {"type": "object"}}}),
+    TOPIC_TRUTH: ("tactcal.SimTruth", {
+        "type": "object",
+        "description": "SIMULATION TRUTH: for reports only, never an estimator input"}),
+}
+
+
+class SessionError(InputError):
+    """A recording that cannot be used as it is. One line; says what is readable."""
+
+    def __init__(self, message: str, readable_ticks: int = 0) -> None:
+        super().__init__(message)
+        self.readable_ticks = readable_ticks
+
+
+class RecordingError(DeviceError):
+    """Writing the recording failed (disk full, file removed ...)."""
+
+
+class EndOfRecording(DeviceError):
+    """A replay driver reached the end of the recorded ticks (``replay://``)."""
+
+
+# --------------------------------------------------------------------------- JSON
+
+
+def _plain(obj: Any) -> Any:
+    """Plain JSON types; non-finite floats become null so the JSON stays strict."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set | frozenset):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, bool | int | str) or obj is None:
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _plain(obj.item())
+    if isinstance(obj, enum.Enum):
+        return _plain(obj.value)
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "model_dump"):  # pydantic models (profiles)
+        return _plain(obj.model_dump(mode="json"))
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return _plain(dataclasses.asdict(obj))
+    if isinstance(obj, bytes):
+        return obj.hex()
+    return str(obj)
+
+
+def _json_bytes(obj: Any) -> bytes:
+    return json.dumps(_plain(obj), allow_nan=False, separators=(",", ":")).encode()
+
+
+def _extra_json(extra: dict) -> str:
+    # Python's float repr round-trips exactly; NaN/Infinity tokens are kept (read back by us)
+    return json.dumps(extra, default=lambda o: _plain(o), separators=(",", ":")) if extra else ""
+
+
+# --------------------------------------------------------------------------- tick and frame codecs
+
+
+def encode_tick(host_time: float, robot_time: float, q: np.ndarray, q_cmd_robot: np.ndarray,
+                q_cmd: np.ndarray | None, mode: str, quality: int, power_on: bool, error: str,
+                phase: str, frame_seq: int, extra_json: str) -> bytes:
+    w = cdr.CdrWriter()
+    w.f64(host_time)
+    w.f64(robot_time)
+    w.array(q, "<f8")
+    w.array(q_cmd_robot, "<f8")
+    w.u8(q_cmd is not None)
+    w.array(q_cmd if q_cmd is not None else np.empty(0), "<f8")
+    w.string(mode)
+    w.u8(quality)
+    w.u8(bool(power_on))
+    w.string(error)
+    w.string(phase)
+    w.i64(frame_seq)
+    w.string(extra_json)
+    return bytes(w.b)
+
+
+_U32 = struct.Struct("<I")
+_F64 = struct.Struct("<d")
+_I64 = struct.Struct("<q")
+_DD = struct.Struct("<dd")
+_DDQ = struct.Struct("<ddq")
+_MODES = {m.value: m for m in ControlMode}
+
+
+def _f8s(d: bytes, o: int) -> tuple[np.ndarray, int]:
+    """float64[] at offset o (4-aligned count, 8-aligned items) -> (copy, next offset)."""
+    o += -o & 3  # the encapsulation header is 4 bytes, so absolute 4-alignment is relative too
+    (n,) = _U32.unpack_from(d, o)
+    o += 4
+    if n == 0:
+        return np.empty(0), o
+    o += -(o - 4) & 7
+    return np.frombuffer(d, "<f8", n, o).copy(), o + 8 * n
+
+
+def _str(d: bytes, o: int) -> tuple[str, int]:
+    o += -o & 3
+    (n,) = _U32.unpack_from(d, o)
+    o += 4
+    if o + n > len(d):
+        raise ValueError("string runs past the message")
+    return (d[o:o + n - 1].decode() if n > 1 else ""), o + n
+
+
+def decode_tick(data: bytes) -> tuple[RobotState, np.ndarray | None, str, int]:
+    """Inverse of :func:`encode_tick` (hand-inlined: it runs once per recorded tick)."""
+    d = data
+    if d[:2] != b"\x00\x01":
+        raise ValueError("not little-endian CDR")
+    host_time, robot_time = _DD.unpack_from(d, 4)
+    q, o = _f8s(d, 20)
+    q_cmd_robot, o = _f8s(d, o)
+    has_cmd = d[o]
+    q_cmd, o = _f8s(d, o + 1)
+    mode, o = _str(d, o)
+    quality, power_on = d[o], d[o + 1]
+    error, o = _str(d, o + 2)
+    phase, o = _str(d, o)
+    o += -(o - 4) & 7
+    (seq,) = _I64.unpack_from(d, o)
+    extra, o = _str(d, o + 8)
+    state = RobotState(host_time, robot_time, q, q_cmd_robot, _MODES[mode], quality,
+                       bool(power_on), error, json.loads(extra) if extra else {})
+    return state, (q_cmd if has_cmd else None), phase, seq
+
+
+def encode_frame(host_time: float, device_time: float, seq: int, raw: np.ndarray,
+                 pressure: np.ndarray) -> bytes:
+    rows, cols = raw.shape
+    w = cdr.CdrWriter()
+    w.f64(host_time)
+    w.f64(device_time)
+    w.i64(seq)
+    w.u16(rows)
+    w.u16(cols)
+    w.array(raw, "<u2")
+    p32 = pressure.dtype == np.float32
+    w.array(pressure if p32 else np.empty(0), "<f4")
+    w.array(np.empty(0) if p32 else pressure, "<f8")
+    return bytes(w.b)
+
+
+def decode_frame(data: bytes) -> TactileFrame:
+    """Inverse of :func:`encode_frame`."""
+    d = data
+    if d[:2] != b"\x00\x01":
+        raise ValueError("not little-endian CDR")
+    host_time, device_time, seq = _DDQ.unpack_from(d, 4)
+    rows, cols, n = struct.unpack_from("<HHI", d, 28)
+    if n != rows * cols:
+        raise ValueError("frame size does not match its grid")
+    raw = np.frombuffer(d, "<u2", n, 36).reshape(rows, cols).copy()
+    o = 36 + 2 * n
+    o += -o & 3
+    (n32,) = _U32.unpack_from(d, o)
+    o += 4
+    if n32:
+        pressure = np.frombuffer(d, "<f4", n32, o).copy()
+    else:
+        o += -o & 3
+        (n64,) = _U32.unpack_from(d, o)
+        o += 4
+        o += -(o - 4) & 7
+        pressure = np.frombuffer(d, "<f8", n64, o).copy()
+    return TactileFrame(host_time, device_time, seq, raw, pressure.reshape(rows, cols))
+
+
+def _quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix -> unit quaternion [x, y, z, w] (Shepperd; no SciPy call per tick)."""
+    t = R[0, 0] + R[1, 1] + R[2, 2]
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4, (R[1, 0] - R[0, 1]) / s]
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def _ns(t: float) -> int:
+    return max(0, round(t * 1e9)) if math.isfinite(t) else 0
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def default_session_path(command: str, folder: str | Path = "sessions",
+                         now: datetime | None = None) -> Path:
+    """``sessions/YYYYmmdd-HHMMSS-<command>.mcap``, with -2, -3 ... if that one exists."""
+    stamp = (now or datetime.now()).strftime("%Y%m%d-%H%M%S")
+    base = Path(folder) / f"{stamp}-{command}"
+    path, n = base.with_suffix(".mcap"), 2
+    while path.exists():
+        path, n = Path(f"{base}-{n}.mcap"), n + 1
+    return path
+
+
+class McapRecorder:
+    """The :class:`tactcal.recording.Recorder` that writes one MCAP file.
+
+    Every call only copies its arguments and enqueues them; a writer thread
+    encodes, chunks, compresses and fsyncs. If writing fails the recorder goes
+    quiet (the run goes on) and :meth:`close` raises :class:`RecordingError`;
+    ``failure`` says why meanwhile.
+
+    ``joint_names`` label ``/joint_states`` (otherwise taken from the
+    metadata's ``robot.joints`` or numbered). ``flange_pose(q) -> 4x4`` gives
+    ``/flange_pose``; pass a callable with kinematics of its own (it runs on
+    the writer thread; Pinocchio data is not shareable with the control
+    loop). A driver's own ``extra['msr_cart_pos']`` (12 floats, 3 x 4 row
+    major, FRI) is preferred where present.
+    """
+
+    def __init__(self, path: str | Path, force: bool = False, *,
+                 joint_names: list[str] | None = None,
+                 flange_pose: Callable[[np.ndarray], np.ndarray] | None = None,
+                 flush_interval_s: float = FLUSH_INTERVAL_S, fsync: bool = True,
+                 compression: str = "zstd") -> None:
+        from mcap.writer import CompressionType, Writer
+        from mcap.writer import __version__ as mcap_version
+
+        target = Path(path)
+        check_writable(target, force)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(target, "wb" if force else "xb")  # noqa: SIM115 - closed by the thread
+        except FileExistsError:
+            raise OutputExists(f"{target} exists already; pass --force to replace it") from None
+        except OSError as exc:
+            raise InputError(f"cannot write recording {target}: {exc.strerror or exc}") from None
+        self.path: str | None = str(target)
+        self._joint_names = list(joint_names) if joint_names else None
+        self._flange_pose = flange_pose
+        self._interval = flush_interval_s
+        self._fsync = fsync
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._last_seq: int | None = None
+        self._closed = False
+        self.failure: str | None = None
+        self.n_ticks = 0
+        self._writer = Writer(self._fh, chunk_size=_CHUNK_CAP, compression={
+            "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE}[compression])
+        self._writer.start(profile="", library=f"tactcal/{__version__} mcap-python/{mcap_version}")
+        self._channels = self._register()
+        self._seq: dict[str, int] = dict.fromkeys(self._channels, 0)
+        self._log_ns = 0
+        self._enqueue(("meta", _json_bytes({"recording": {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "tactcal_version": __version__,
+            "created_unix": time.time(), "flush_interval_s": flush_interval_s}})))
+        self._thread = threading.Thread(target=self._run, name="tactcal-recorder", daemon=True)
+        self._thread.start()
+
+    def _register(self) -> dict[str, int]:
+        w = self._writer
+        ids: dict[str, int] = {}
+        for topic, (name, schema) in _JSON_SCHEMAS.items():
+            sid = w.register_schema(name, "jsonschema", json.dumps(schema).encode())
+            meta = {"estimators_read": "never"} if topic == TOPIC_TRUTH else {}
+            ids[topic] = w.register_channel(topic, "json", sid, meta)
+        ros = [(TOPIC_TICK, cdr.TICK_NAME, cdr.TICK_SCHEMA),
+               (TOPIC_FRAME, cdr.FRAME_NAME, cdr.FRAME_SCHEMA),
+               (TOPIC_JOINTS, cdr.JOINT_STATE_NAME, cdr.JOINT_STATE_SCHEMA),
+               (TOPIC_COMMAND, cdr.JOINT_STATE_NAME, cdr.JOINT_STATE_SCHEMA),
+               (TOPIC_POSE, cdr.POSE_STAMPED_NAME, cdr.POSE_STAMPED_SCHEMA),
+               (TOPIC_IMAGE, cdr.IMAGE_NAME, cdr.IMAGE_SCHEMA)]
+        schema_ids: dict[str, int] = {}
+        for topic, name, text in ros:
+            if name not in schema_ids:
+                schema_ids[name] = w.register_schema(name, "ros2msg", text.encode())
+            ids[topic] = w.register_channel(topic, "cdr", schema_ids[name])
+        return ids
+
+    # ----------------------------------------------------------------- Recorder protocol
+
+    def metadata(self, meta: dict) -> None:
+        self._enqueue(("meta", _json_bytes(meta)))
+
+    def tick(self, state: RobotState, frame: TactileFrame | None, q_cmd: np.ndarray | None,
+             phase: str) -> None:
+        if self.failure is not None or self._closed:
+            return
+        seq = -1
+        if frame is not None:
+            seq = frame.seq
+            if seq != self._last_seq:
+                self._last_seq = seq
+                self._queue.put(("frame", frame.host_time, frame.device_time, seq,
+                                 np.array(frame.raw, copy=True),
+                                 np.array(frame.pressure, copy=True)))
+        # copies: the caller may reuse its arrays on the next tick
+        self._queue.put(("tick", state.host_time, state.robot_time,
+                         np.array(state.q, dtype=float), np.array(state.q_cmd, dtype=float),
+                         None if q_cmd is None else np.array(q_cmd, dtype=float),
+                         state.mode.value, int(state.quality), bool(state.power_on),
+                         str(state.error), phase, seq, dict(state.extra) if state.extra else None))
+        self.n_ticks += 1
+
+    def event(self, host_time: float, kind: str, text: str, data: dict | None = None) -> None:
+        # serialised now: a snapshot, so the caller may change ``data`` afterwards
+        msg = {"host_time": host_time, "kind": kind, "text": text}
+        if data:
+            msg["data"] = data
+        self._enqueue(("event", _ns(host_time), _json_bytes(msg)))
+
+    def truth(self, data: dict) -> None:
+        self._enqueue(("truth", _json_bytes(data)))
+
+    def close(self) -> None:
+        """Write everything queued, the summary and the footer; raise if writing failed."""
+        if not self._closed:
+            self._closed = True
+            self._queue.put(("close",))
+            self._thread.join()
+        if self.failure is not None:
+            raise RecordingError(f"recording {self.path}: {self.failure}")
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _enqueue(self, item: tuple) -> None:
+        if self.failure is None and not self._closed:
+            self._queue.put(item)
+
+    # ----------------------------------------------------------------- writer thread
+
+    def _run(self) -> None:
+        get = self._queue.get
+        dirty_since: float | None = None
+        item: tuple | None = None
+        try:
+            while True:
+                timeout = None
+                if dirty_since is not None:
+                    timeout = max(0.0, dirty_since + self._interval - time.monotonic())
+                try:
+                    item = get(timeout=timeout)
+                except queue.Empty:
+                    item = None
+                if item is not None:
+                    if item[0] == "close":
+                        break
+                    self._write(item)
+                    if dirty_since is None:
+                        dirty_since = time.monotonic()
+                if dirty_since is not None and time.monotonic() - dirty_since >= self._interval:
+                    self._flush()
+                    dirty_since = None
+            self._writer.finish()
+            self._fh.flush()
+            if self._fsync:
+                os.fsync(self._fh.fileno())
+        except Exception as exc:  # noqa: BLE001 - reported by close(), the run goes on
+            self.failure = f"{type(exc).__name__}: {exc}"
+            while not (item is not None and item[0] == "close"):  # drop the rest until close()
+                try:
+                    item = get(timeout=0.5)
+                except queue.Empty:
+                    item = ("close",) if self._closed else None
+        finally:
+            try:
+                self._fh.close()
+            except OSError:
+                pass
+
+    def _flush(self) -> None:
+        self._writer.flush()  # closes the open chunk and flushes the stream
+        if self._fsync:
+            os.fsync(self._fh.fileno())
+
+    def _put(self, topic: str, log_ns: int, data: bytes) -> None:
+        self._seq[topic] += 1
+        self._writer.add_message(self._channels[topic], log_ns, data, log_ns, self._seq[topic])
+
+    def _write(self, item: tuple) -> None:
+        kind = item[0]
+        if kind == "tick":
+            (_, host, robot_t, q, qcr, qc, mode, quality, power, error, phase, seq,
+             extra) = item
+            ns = _ns(host)
+            self._log_ns = max(self._log_ns, ns)
+            self._put(TOPIC_TICK, ns, encode_tick(host, robot_t, q, qcr, qc, mode, quality,
+                                                  power, error, phase, seq,
+                                                  _extra_json(extra) if extra else ""))
+            names = self._names(len(q))
+            self._put(TOPIC_JOINTS, ns, cdr.joint_state(host, names, q))
+            if qc is not None:
+                self._put(TOPIC_COMMAND, ns, cdr.joint_state(host, names, qc))
+            T = self._pose(q, extra)
+            if T is not None:
+                self._put(TOPIC_POSE, ns, cdr.pose_stamped(host, "world", T[:3, 3],
+                                                           _quat_xyzw(T[:3, :3])))
+        elif kind == "frame":
+            _, host, dev, seq, raw, pressure = item
+            ns = _ns(host)
+            self._put(TOPIC_FRAME, ns, encode_frame(host, dev, seq, raw, pressure))
+            if raw.ndim == 2:
+                self._put(TOPIC_IMAGE, ns, cdr.mono16_image(host, "tactile_sensor", raw))
+        elif kind == "meta":
+            if self._joint_names is None:
+                self._joint_names = _joint_names_from(json.loads(item[1]))
+            self._put(TOPIC_META, self._log_ns, item[1])
+        elif kind == "event":
+            self._put(TOPIC_EVENTS, item[1], item[2])
+        elif kind == "truth":
+            self._put(TOPIC_TRUTH, self._log_ns, item[1])
+
+    def _names(self, n: int) -> list[str]:
+        names = self._joint_names
+        if names is None or len(names) != n:
+            names = self._joint_names = [f"joint_{i + 1}" for i in range(n)]
+        return names
+
+    def _pose(self, q: np.ndarray, extra: dict | None) -> np.ndarray | None:
+        if extra and "msr_cart_pos" in extra:
+            m = np.asarray(extra["msr_cart_pos"], dtype=float).reshape(3, 4)
+            return np.vstack([m, [0.0, 0.0, 0.0, 1.0]])
+        if self._flange_pose is not None:
+            return np.asarray(self._flange_pose(q), dtype=float)
+        return None
+
+
+def _joint_names_from(meta: dict) -> list[str] | None:
+    robot = meta.get("robot") if isinstance(meta, dict) else None
+    joints = robot.get("joints") if isinstance(robot, dict) else None
+    if isinstance(joints, list) and all(isinstance(j, str) for j in joints):
+        return joints
+    return None
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, slots=True)
+class SessionEvent:
+    host_time: float
+    kind: str
+    text: str
+    data: dict
+
+
+class _Damage(Exception):
+    """Where and why the readable part of a file ends (internal)."""
+
+
+class Session:
+    """A recording opened by :func:`open_session`.
+
+    ``complete`` is False when only a readable prefix is used (then
+    ``problem`` says what is wrong and ``note`` what is used).
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.metadata: dict = {}
+        self.complete = True
+        self.problem: str | None = None
+        self.note: str | None = None
+        self.library = ""
+        self.n_ticks = 0
+        self.n_frames = 0
+        self.t_start = math.nan
+        self.t_end = math.nan
+        self.size_bytes = 0
+        self.notes: list[str] = []  # harmless oddities (e.g. a damaged summary section)
+        self._data = b""
+        # (start, end) of each sound chunk body, and its tick/frame payload spans
+        self._segments: list[tuple[int, int, list[int]]] = []
+        self._events: list[SessionEvent] = []
+        self._truth: list[dict] = []
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_end - self.t_start if self.n_ticks > 1 else 0.0
+
+    def events(self) -> list[SessionEvent]:
+        return list(self._events)
+
+    def truth(self) -> list[dict]:
+        """Simulation truth messages: for reports only, never for estimators."""
+        return list(self._truth)
+
+    def ticks(self) -> Iterator[tuple[RobotState, TactileFrame | None, np.ndarray | None, str]]:
+        """(state, frame the tick used, command sent, phase) in recorded order."""
+        frames: dict[int, TactileFrame] = {}
+        payload = b""
+        try:
+            for start, end, spans in self._segments:
+                buf = _chunk_records(self._data, start, end, check_crc=False)
+                for i in range(0, len(spans), 3):
+                    payload = buf[spans[i]:spans[i + 1]]
+                    if spans[i + 2]:
+                        frame = decode_frame(payload)
+                        frames[frame.seq] = frame
+                        if len(frames) > 64:  # ticks use the newest frame; keep a few, not all
+                            del frames[next(iter(frames))]
+                        continue
+                    state, q_cmd, phase, seq = decode_tick(payload)
+                    frame = None
+                    if seq >= 0:
+                        frame = frames.get(seq)
+                        if frame is None:
+                            raise SessionError(
+                                f"recording {self.path}: tick at t={state.host_time:.3f} s "
+                                f"names tactile frame {seq}, which is not recorded")
+                    yield state, frame, q_cmd, phase
+        except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError) as exc:
+            if isinstance(exc, SessionError):
+                raise
+            raise SessionError(f"recording {self.path}: a tick or frame message does not decode "
+                               f"({type(exc).__name__}); the file is damaged") from None
+
+    def describe(self) -> str:
+        """One line: what the file holds."""
+        state = "complete" if self.complete else f"partial ({self.problem})"
+        return (f"{self.path}: {self.n_ticks} ticks, {self.n_frames} tactile frames, "
+                f"{self.duration_s:.2f} s, {len(self._events)} events, {state}")
+
+
+_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
+
+
+def _chunk_records(data: bytes, start: int, end: int, check_crc: bool = True) -> bytes:
+    """The decompressed record area of the chunk body data[start:end] (CRC checked)."""
+    import zstandard
+
+    if end - start < _CHUNK_HEAD.size + 4:
+        raise _Damage("chunk header cut short")
+    _, _, usize, ucrc = _CHUNK_HEAD.unpack_from(data, start)
+    p = start + _CHUNK_HEAD.size
+    (n,) = struct.unpack_from("<I", data, p)
+    if p + 4 + n + 8 > end:
+        raise _Damage("bad chunk compression field")
+    compression = bytes(data[p + 4:p + 4 + n]).decode("ascii", "replace")
+    p += 4 + n
+    (clen,) = struct.unpack_from("<Q", data, p)
+    p += 8
+    if p + clen > end:
+        raise _Damage("chunk data longer than its record")
+    body = data[p:p + clen]
+    if usize > max(64 * clen, 1 << 20) or usize > 1 << 31:
+        raise _Damage(f"implausible chunk size {usize}")
+    try:
+        if compression == "zstd":
+            raw = zstandard.ZstdDecompressor().decompress(body, max_output_size=usize)
+        elif compression == "lz4":
+            import lz4.frame
+
+            raw = lz4.frame.decompress(body)
+        elif compression == "":
+            raw = bytes(body)
+        else:
+            raise _Damage(f"unknown chunk compression '{compression}'")
+    except _Damage:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any decoder failure means damaged bytes
+        raise _Damage(f"chunk does not decompress ({type(exc).__name__})") from None
+    if len(raw) != usize:
+        raise _Damage("chunk decompresses to the wrong size")
+    if check_crc and ucrc and zlib.crc32(raw) != ucrc:
+        raise _Damage("chunk CRC mismatch")
+    return raw
+
+
+_REC = struct.Struct("<BQ")
+_REC_MSG = struct.Struct("<BQHI")  # record header + message channel id and sequence
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+
+
+class _Scanner:
+    """One pass over a file: structure, CRCs, sequences, metadata, events, truth."""
+
+    def __init__(self, session: Session) -> None:
+        self.s = session
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, tuple[str, int]] = {}  # id -> (topic, schema id)
+        self.last_seq: dict[int, int] = {}
+        self.tick_ch = self.frame_ch = -1
+
+    def scan(self) -> str | None:
+        """Fills the session; returns the problem (None: complete)."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Channel, Header, Schema
+
+        s, data = self.s, self.s._data
+        n = len(data)
+        p = len(_MAGIC)
+        seen_header = seen_end = False
+        while True:
+            if p + 9 > n:
+                if seen_end:
+                    s.notes.append(f"the summary section is cut off at byte {n}")
+                    return None
+                return (f"ends at byte {n} without the MCAP footer (cut off)" if p == n
+                        else f"truncated at byte {n} inside a record header")
+            op, ln = _REC.unpack_from(data, p)
+            body_start, body_end = p + 9, p + 9 + ln
+            if body_end > n and seen_end:
+                s.notes.append(f"the summary section is cut off at byte {n}")
+                return None
+            if body_end > n:
+                what = {0x06: "a chunk"}.get(op, f"a record (opcode {op:#x})")
+                return f"truncated at byte {n} of {body_end} inside {what} starting at byte {p}"
+            try:
+                if not seen_header:
+                    if op != 0x01:
+                        raise _Damage(f"first record is opcode {op:#x}, not a header")
+                    s.library = Header.read(ReadDataStream(io.BytesIO(data[body_start:body_end]))
+                                            ).library
+                    seen_header = True
+                elif op == 0x06:
+                    records = _chunk_records(data, body_start, body_end)
+                    spans = self._area(records, Schema, Channel, ReadDataStream)
+                    s._segments.append((body_start, body_end, spans))
+                elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE) and not seen_end:
+                    raise _Damage("unchunked records (not written by tactcal)")
+                elif op == 0x0F:  # data end
+                    seen_end = True
+                elif op == 0x02:  # footer
+                    if data[body_end:body_end + 8] != _MAGIC:
+                        s.notes.append("the closing magic bytes are missing")
+                    return None
+            except _Damage as exc:
+                problem = f"damaged at byte {p}: {exc}"
+            except Exception as exc:  # noqa: BLE001 - garbage in a record: name the spot
+                problem = f"damaged at byte {p}: unreadable record ({type(exc).__name__})"
+            else:
+                p = body_end
+                continue
+            if seen_end:  # every chunk is read; only the index/summary is hurt
+                s.notes.append(f"summary section {problem} (the data is complete)")
+                return None
+            return problem
+
+    def _area(self, buf: bytes, Schema: Any, Channel: Any, RDS: Any) -> list[int]:
+        """Check one chunk's records; count it into the session only if all of it is sound.
+
+        Returns the spans (start, end, is_frame) of its tick and frame payloads.
+        """
+        s = self.s
+        spans: list[int] = []
+        meta: list[tuple[str, bytes]] = []
+        n_ticks = n_frames = 0
+        t0, t1 = s.t_start, s.t_end
+        tick_ch, frame_ch = self.tick_ch, self.frame_ch
+        last_seq = self.last_seq
+        p, n = 0, len(buf)
+        unpack = _REC_MSG.unpack_from
+        while p < n:
+            if p + 9 > n:
+                raise _Damage("record header cut short inside a chunk")
+            op, ln = _REC.unpack_from(buf, p)
+            q = p + 9 + ln
+            if q > n:
+                raise _Damage("record longer than its chunk")
+            if op == _OP_MESSAGE:
+                if ln < 22:
+                    raise _Damage("message record cut short")
+                _, _, ch, seq = unpack(buf, p)
+                if ch == tick_ch or ch == frame_ch:
+                    prev = last_seq.get(ch)
+                    if prev is not None and seq != prev + 1:
+                        raise _Damage(f"{self.channels[ch][0]} messages {prev + 1}..{seq - 1} "
+                                      "missing")
+                    last_seq[ch] = seq
+                    spans += (p + 31, q, ch == frame_ch)
+                    if ch == tick_ch:
+                        if p + 31 + 12 > q:
+                            raise _Damage("tick message cut short")
+                        t1 = _F64.unpack_from(buf, p + 35)[0]
+                        if n_ticks == 0 and s.n_ticks == 0:
+                            t0 = t1
+                        n_ticks += 1
+                    else:
+                        n_frames += 1
+                else:
+                    topic = self.channels.get(ch, ("",))[0]
+                    if ch not in self.channels:
+                        raise _Damage(f"message on unknown channel {ch}")
+                    if topic in (TOPIC_META, TOPIC_EVENTS, TOPIC_TRUTH):
+                        meta.append((topic, buf[p + 31:q]))
+            elif op == _OP_SCHEMA:
+                sc = Schema.read(RDS(io.BytesIO(buf[p + 9:q])))
+                self.schemas[sc.id] = sc.name
+            elif op == _OP_CHANNEL:
+                c = Channel.read(RDS(io.BytesIO(buf[p + 9:q])))
+                self.channels[c.id] = (c.topic, c.schema_id)
+                if c.topic == TOPIC_TICK:
+                    tick_ch = self.tick_ch = c.id
+                elif c.topic == TOPIC_FRAME:
+                    frame_ch = self.frame_ch = c.id
+            p = q
+        parsed: dict[str, list[dict]] = {TOPIC_META: [], TOPIC_EVENTS: [], TOPIC_TRUTH: []}
+        for topic, payload in meta:
+            try:
+                obj = json.loads(payload)
+            except ValueError:
+                raise _Damage(f"{topic} message is not JSON") from None
+            if not isinstance(obj, dict):
+                raise _Damage(f"{topic} message is not a JSON object")
+            parsed[topic].append(obj)
+        # the chunk is sound: only now count it
+        s.n_ticks += n_ticks
+        s.n_frames += n_frames
+        s.t_start, s.t_end = t0, t1
+        for m in parsed[TOPIC_META]:
+            s.metadata.update(m)
+        for e in parsed[TOPIC_EVENTS]:
+            s._events.append(SessionEvent(float(e.get("host_time", math.nan)), str(e.get("kind")),
+                                          str(e.get("text")), dict(e.get("data") or {})))
+        s._truth.extend(parsed[TOPIC_TRUTH])
+        return spans
+
+
+def open_session(path: str | Path, allow_partial: bool = False,
+                 partial_hint: str = "pass --partial to use them") -> Session:
+    """Open a recording for reading; see :class:`SessionError` for what can go wrong."""
+    path = Path(path)
+    name = f"recording {path}"
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise SessionError(f"{name}: no such file") from None
+    except IsADirectoryError:
+        raise SessionError(f"{name}: is a directory, not a file") from None
+    except OSError as exc:
+        raise SessionError(f"{name}: cannot read ({exc.strerror or exc})") from None
+    if not data:
+        raise SessionError(f"{name}: empty file (0 bytes), not a recording")
+    if data[:len(_MAGIC)] != _MAGIC:
+        head = data[:16]
+        raise SessionError(f"{name}: not an MCAP file (it starts with {head!r})")
+    session = Session(path)
+    session._data = data
+    session.size_bytes = len(data)
+    scanner = _Scanner(session)
+    problem = scanner.scan()
+    topics = {t for t, _ in scanner.channels.values()}
+    ours = session.library.startswith("tactcal/")
+    if TOPIC_TICK not in topics and (problem is None or not ours):
+        lib = f" written by '{session.library}'" if session.library else ""
+        raise SessionError(f"{name}: an MCAP file{lib}, not a tactcal session "
+                           f"(no {TOPIC_TICK} channel)")
+    _check_schemas(name, scanner)
+    version = session.metadata.get("recording", {}).get("format_version", FORMAT_VERSION)
+    if isinstance(version, int) and version > FORMAT_VERSION:
+        raise SessionError(f"{name}: format version {version} is newer than this tactcal reads "
+                           f"({FORMAT_VERSION}); update tactcal")
+    if problem is not None:
+        readable = (f"the first {session.n_ticks} ticks ({session.duration_s:.2f} s) are readable"
+                    if session.n_ticks else "no tick is readable")
+        if not allow_partial or session.n_ticks == 0:
+            hint = f": {partial_hint}" if session.n_ticks else ""
+            raise SessionError(f"{name}: {problem}; {readable}{hint}", session.n_ticks)
+        session.complete = False
+        session.problem = problem
+        session.note = (f"using the readable part of {path}: {session.n_ticks} ticks, "
+                        f"{session.duration_s:.2f} s ({problem})")
+    return session
+
+
+def _check_schemas(name: str, scanner: _Scanner) -> None:
+    want = {TOPIC_TICK: cdr.TICK_NAME, TOPIC_FRAME: cdr.FRAME_NAME}
+    for topic, schema_id in scanner.channels.values():
+        if topic in want and scanner.schemas.get(schema_id) != want[topic]:
+            raise SessionError(f"{name}: channel {topic} has schema "
+                               f"'{scanner.schemas.get(schema_id)}', expected '{want[topic]}' "
+                               "(not a tactcal session)")
