@@ -615,6 +615,7 @@ class Session:
                 f"{self.duration_s:.2f} s, {len(self._events)} events, {state}")
 
 
+_local = threading.local()
 _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
 
 
@@ -640,7 +641,10 @@ def _chunk_records(data: bytes, start: int, end: int, check_crc: bool = True) ->
         raise _Damage(f"implausible chunk size {usize}")
     try:
         if compression == "zstd":
-            raw = zstandard.ZstdDecompressor().decompress(body, max_output_size=usize)
+            dctx = getattr(_local, "zstd", None)
+            if dctx is None:  # one per thread: making one costs more than a small chunk
+                dctx = _local.zstd = zstandard.ZstdDecompressor()
+            raw = dctx.decompress(body, max_output_size=usize)
         elif compression == "lz4":
             import lz4.frame
 

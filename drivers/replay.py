@@ -1,0 +1,213 @@
+"""``replay://FILE``: a recorded session as a robot and a tactile sensor.
+
+``--robot replay://run.mcap --sensor replay://run.mcap`` feeds the recorded
+ticks back in recorded order: each ``open()``, ``read()`` and ``set_mode()`` of
+the robot returns the next recorded RobotState, and after it the sensor's
+``latest()`` returns exactly the frame that tick used (the two drivers share
+one reader through ``ctx.extra``). So a run loop that records a tick for every
+state it gets from the robot sees the same sequence again. ``command()`` is
+accepted and ignored (there is no arm); it is compared with the recorded
+command, and ``stats()`` reports the largest difference, a check that a
+replayed procedure decides as the live one did.
+
+Options (on either URL; both must agree where both give one):
+``rate=R``      pace by the recorded clock, R times real time (default 0: as fast as possible)
+``partial=1``   use the readable part of a truncated or damaged file
+
+At the end, ``read()`` raises :class:`tactcal.session.EndOfRecording` (a
+:class:`~tactcal.errors.DeviceError`). A sensor replayed without a replay
+robot advances one tick per ``latest()`` call and keeps its last frame at the
+end (it goes stale, as a sensor that stopped would).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tactcal.devices import ControlMode, RobotState, TactileFrame
+from tactcal.registry import DeviceContext, UrlError, split_url
+from tactcal.session import EndOfRecording, Session, open_session
+
+_OPTIONS = {"rate", "partial"}
+
+
+class ReplayFeed:
+    """One reader and one clock for every replay driver on the same file."""
+
+    def __init__(self, session: Session, rate: float, partial: bool) -> None:
+        self.session = session
+        self.rate = rate
+        self.partial = partial
+        self._ticks = session.ticks()
+        self._next = next(self._ticks, None)  # one tick of look-ahead
+        if self._next is None:
+            raise UrlError(f"replay://{session.path}: the recording holds no ticks")
+        self.state: RobotState | None = None
+        self.frame: TactileFrame | None = None
+        self.q_cmd: np.ndarray | None = None
+        self.phase = ""
+        self.count = 0
+        self.robot_attached = False
+        self.users = 0
+        self._t0: float | None = None
+        self._wall0 = 0.0
+
+    @property
+    def first(self) -> tuple:
+        return self._next if self.state is None else (self.state, self.frame, self.q_cmd,
+                                                      self.phase)
+
+    def advance(self) -> RobotState:
+        if self._next is None:
+            t = self.state.host_time if self.state is not None else math.nan
+            raise EndOfRecording(f"replay: end of recording {self.session.path} after "
+                                 f"{self.count} ticks (t={t:.3f} s)")
+        self.state, self.frame, self.q_cmd, self.phase = self._next
+        self._next = next(self._ticks, None)
+        self.count += 1
+        self._pace(self.state.host_time)
+        return self.state
+
+    def _pace(self, t: float) -> None:
+        if self.rate <= 0:
+            return
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0, self._wall0 = t, now
+            return
+        delay = self._wall0 + (t - self._t0) / self.rate - now
+        if delay > 0:
+            time.sleep(delay)
+
+
+def _feed(url: str, ctx: DeviceContext) -> ReplayFeed:
+    scheme, rest, query = split_url(url)
+    unknown = set(query) - _OPTIONS
+    if unknown:
+        raise UrlError(f"{url}: unknown option(s) {', '.join(sorted(unknown))} "
+                       f"(known: {', '.join(sorted(_OPTIONS))})")
+    if not rest:
+        raise UrlError(f"{url}: no file named; use replay://PATH.mcap")
+    try:
+        rate = float(query["rate"]) if "rate" in query else None
+    except ValueError:
+        rate = -1.0
+    if rate is not None and not (math.isfinite(rate) and rate >= 0):
+        raise UrlError(f"{url}: rate must be a number >= 0 (0: as fast as possible)")
+    partial = None
+    if "partial" in query:
+        if query["partial"] not in ("0", "1", "true", "false", ""):
+            raise UrlError(f"{url}: partial must be 0 or 1")
+        partial = query["partial"] in ("1", "true", "")
+    key = f"replay:{Path(rest).resolve()}"
+    feed = ctx.extra.get(key)
+    if feed is None:
+        session = open_session(rest, allow_partial=bool(partial),
+                               partial_hint="add ?partial=1 to the replay:// URL to use them")
+        feed = ctx.extra[key] = ReplayFeed(session, rate or 0.0, bool(partial))
+    elif (rate is not None and rate != feed.rate) or (partial is not None
+                                                      and partial != feed.partial):
+        raise UrlError(f"{url}: options differ from the other replay:// URL on the same file")
+    feed.users += 1
+    return feed
+
+
+def _cycle_s(session: Session, ctx: DeviceContext) -> float:
+    meta = session.metadata
+    for value in (meta.get("cycle_s"), (meta.get("robot") or {}).get("fri_cycle_s")
+                  if isinstance(meta.get("robot"), dict) else None,
+                  getattr(ctx.robot_profile, "fri_cycle_s", None)):
+        if isinstance(value, int | float) and value > 0:
+            return float(value)
+    if session.n_ticks > 1:
+        return session.duration_s / (session.n_ticks - 1)
+    return 0.004
+
+
+class ReplayRobot:
+    """:class:`tactcal.devices.Robot` over a recording."""
+
+    def __init__(self, feed: ReplayFeed, ctx: DeviceContext) -> None:
+        self.feed = feed
+        feed.robot_attached = True
+        self.cycle_s = _cycle_s(feed.session, ctx)
+        self.n_joints = int(feed.first[0].q.size)
+        self._commands = 0
+        self._max_diff = 0.0
+        self._mode_mismatch = 0
+        self._closed = False
+
+    def open(self) -> RobotState:
+        return self.feed.advance()
+
+    def read(self) -> RobotState:
+        return self.feed.advance()
+
+    def command(self, q: np.ndarray) -> None:
+        # no arm to move; compare with what the live run sent in this tick
+        self._commands += 1
+        rec = self.feed.q_cmd
+        if rec is not None and rec.shape == np.shape(q):
+            self._max_diff = max(self._max_diff, float(np.max(np.abs(rec - q), initial=0.0)))
+
+    def set_mode(self, mode: ControlMode) -> RobotState:
+        state = self.feed.advance()
+        if state.mode != mode:
+            self._mode_mismatch += 1
+        return state
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.feed.users -= 1
+
+    def stats(self) -> dict:
+        return {"ticks": self.feed.count, "ticks_left": self.feed.session.n_ticks - self.feed.count,
+                "commands": self._commands, "max_command_diff_rad": self._max_diff,
+                "mode_mismatches": self._mode_mismatch}
+
+
+class ReplaySensor:
+    """:class:`tactcal.devices.TactileSensor` over a recording."""
+
+    def __init__(self, feed: ReplayFeed, ctx: DeviceContext) -> None:
+        self.feed = feed
+        frame = feed.first[1]
+        if frame is not None:
+            self.rows, self.cols = frame.raw.shape
+        else:
+            self.rows = getattr(ctx.sensor_profile, "rows", 16)
+            self.cols = getattr(ctx.sensor_profile, "cols", 16)
+        self._closed = False
+
+    def open(self) -> None:
+        """Nothing to configure: the baseline is in the recorded pressure."""
+
+    def latest(self) -> TactileFrame | None:
+        feed = self.feed
+        if not feed.robot_attached:
+            try:
+                feed.advance()
+            except EndOfRecording:
+                pass  # keep the last frame: it goes stale, as a stopped sensor's would
+        return feed.frame
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.feed.users -= 1
+
+    def stats(self) -> dict:
+        return {"ticks": self.feed.count}
+
+
+def robot_from_url(url: str, ctx: DeviceContext) -> ReplayRobot:
+    return ReplayRobot(_feed(url, ctx), ctx)
+
+
+def sensor_from_url(url: str, ctx: DeviceContext) -> ReplaySensor:
+    return ReplaySensor(_feed(url, ctx), ctx)

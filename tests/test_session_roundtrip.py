@@ -1,0 +1,222 @@
+"""Recording round trip: exact values, MCAP readable by the mcap library, no overwrite."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+from session_util import make_ticks, record, same_tick
+
+from tactcal import cdr
+from tactcal.atomic import OutputExists
+from tactcal.devices import ControlMode, RobotState, TactileFrame
+from tactcal.session import (
+    TOPIC_TICK,
+    TOPIC_TRUTH,
+    McapRecorder,
+    decode_frame,
+    decode_tick,
+    default_session_path,
+    encode_frame,
+    encode_tick,
+    open_session,
+)
+
+
+def test_round_trip_is_bit_exact(tmp_path):
+    ticks = make_ticks(400)
+    path = tmp_path / "run.mcap"
+    record(path, ticks)
+    s = open_session(path)
+    assert s.complete and s.problem is None
+    back = list(s.ticks())
+    assert len(back) == len(ticks) == s.n_ticks
+    assert all(same_tick(a, b) for a, b in zip(ticks, back, strict=True))
+    # a frame used by several ticks comes back as one object, as latest() gives it live
+    assert back[4][1] is back[5][1] and back[3][1] is not back[4][1]
+    assert s.metadata["command"] == "test" and s.metadata["recording"]["format_version"] == 1
+    assert [e.kind for e in s.events()] == ["phase_start"] * 8
+    assert s.events()[1].data == {"i": 50}
+    assert s.truth() == [{"e_T_s": np.eye(4).tolist(), "note": "hidden"}]
+    assert s.duration_s == pytest.approx(ticks[-1][0].host_time - ticks[0][0].host_time)
+
+
+finite = st.floats(allow_nan=False, allow_infinity=True, width=64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(host=st.floats(width=64), robot=finite, q=st.lists(st.floats(width=64), max_size=9),
+       cmd=st.none() | st.lists(finite, min_size=1, max_size=9),
+       text=st.text(max_size=20), phase=st.text(max_size=12), seq=st.integers(-1, 2**62),
+       quality=st.integers(0, 255), extra=st.dictionaries(st.text(max_size=5), finite,
+                                                          max_size=3))
+def test_tick_codec_exact(host, robot, q, cmd, text, phase, seq, quality, extra):
+    qa = np.array(q, dtype=float)
+    data = encode_tick(host, robot, qa, qa[::-1].copy(), None if cmd is None else np.array(cmd),
+                       "gravity", quality, False, text, phase, seq,
+                       json.dumps(extra) if extra else "")
+    state, q_cmd, ph, sq = decode_tick(data)
+    assert np.float64(state.host_time).tobytes() == np.float64(host).tobytes()
+    assert np.float64(state.robot_time).tobytes() == np.float64(robot).tobytes()
+    assert state.q.tobytes() == qa.tobytes() and state.q_cmd.tobytes() == qa[::-1].tobytes()
+    assert (q_cmd is None) == (cmd is None)
+    if cmd is not None:
+        assert q_cmd.tobytes() == np.array(cmd).tobytes()
+    assert (state.mode, state.quality, state.power_on, state.error, ph, sq) == (
+        ControlMode.GRAVITY, quality, False, text, phase, seq)
+    assert state.extra == extra
+
+
+@settings(max_examples=30, deadline=None)
+@given(rows=st.integers(2, 20), cols=st.integers(2, 20), dev=st.floats(width=64),
+       wide=st.booleans(), seed=st.integers(0, 2**32 - 1))
+def test_frame_codec_exact(rows, cols, dev, wide, seed):
+    rng = np.random.default_rng(seed)
+    raw = rng.integers(0, 65536, (rows, cols)).astype(np.uint16)
+    pressure = rng.normal(size=(rows, cols)).astype(np.float64 if wide else np.float32)
+    f = decode_frame(encode_frame(0.5, dev, 12, raw, pressure))
+    assert f.raw.dtype == np.uint16 and f.raw.tobytes() == raw.tobytes()
+    assert f.pressure.dtype == pressure.dtype and f.pressure.tobytes() == pressure.tobytes()
+    assert np.float64(f.device_time).tobytes() == np.float64(dev).tobytes() and f.seq == 12
+
+
+def test_mcap_library_reads_every_channel_with_its_schema(tmp_path):
+    path = tmp_path / "run.mcap"
+    ticks = make_ticks(120)
+    record(path, ticks, flange_pose=lambda q: np.eye(4))
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {c.topic: (c.message_encoding, summary.schemas[c.schema_id].name,
+                             summary.schemas[c.schema_id].encoding)
+                   for c in summary.channels.values()}
+        counts = summary.statistics.channel_message_counts
+        by_topic = {c.topic: counts.get(c.id, 0) for c in summary.channels.values()}
+        n_msgs = sum(1 for _ in reader.iter_messages())
+    assert schemas == {
+        "/tactcal/metadata": ("json", "tactcal.Metadata", "jsonschema"),
+        "/tactcal/events": ("json", "tactcal.Event", "jsonschema"),
+        "/sim/truth": ("json", "tactcal.SimTruth", "jsonschema"),
+        "/tactcal/tick": ("cdr", "tactcal_msgs/msg/Tick", "ros2msg"),
+        "/tactcal/tactile_frame": ("cdr", "tactcal_msgs/msg/TactileFrame", "ros2msg"),
+        "/joint_states": ("cdr", "sensor_msgs/msg/JointState", "ros2msg"),
+        "/joint_command": ("cdr", "sensor_msgs/msg/JointState", "ros2msg"),
+        "/flange_pose": ("cdr", "geometry_msgs/msg/PoseStamped", "ros2msg"),
+        "/tactile/image": ("cdr", "sensor_msgs/msg/Image", "ros2msg"),
+    }
+    n_frames = len({t[1].seq for t in ticks if t[1] is not None})
+    n_cmds = sum(t[2] is not None for t in ticks)
+    assert by_topic == {"/tactcal/metadata": 2, "/tactcal/events": 3, "/sim/truth": 1,
+                        "/tactcal/tick": 120, "/tactcal/tactile_frame": n_frames,
+                        "/joint_states": 120, "/joint_command": n_cmds, "/flange_pose": 120,
+                        "/tactile/image": n_frames}
+    assert n_msgs == sum(by_topic.values())
+    assert summary.statistics.chunk_count >= 1
+
+
+def test_ros2_decoder_agrees_with_hand_written_cdr(tmp_path):
+    decoder = pytest.importorskip("mcap_ros2.decoder")  # cross-check where it is installed
+    path = tmp_path / "run.mcap"
+    ticks = make_ticks(30)
+    pose = np.eye(4)
+    pose[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # 90 deg about z
+    pose[:3, 3] = [0.1, 0.2, 0.3]
+    record(path, ticks, flange_pose=lambda q: pose)
+    seen: dict[str, list] = {}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[decoder.DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(
+                topics=["/tactcal/tick", "/joint_states", "/flange_pose", "/tactile/image",
+                        "/tactcal/tactile_frame"]):
+            seen.setdefault(channel.topic, []).append(msg)
+    tick, js = seen["/tactcal/tick"][5], seen["/joint_states"][5]
+    state = ticks[5][0]
+    assert tick.host_time == state.host_time and list(tick.q) == state.q.tolist()
+    assert tick.phase == ticks[5][3] and tick.mode == state.mode.value
+    assert list(js.position) == state.q.tolist() and list(js.name) == [f"j{i}" for i in range(7)]
+    p = seen["/flange_pose"][0].pose
+    assert [p.position.x, p.position.y, p.position.z] == [0.1, 0.2, 0.3]
+    assert [p.orientation.z, p.orientation.w] == pytest.approx([2 ** -0.5, 2 ** -0.5])
+    img, fr = seen["/tactile/image"][0], seen["/tactcal/tactile_frame"][0]
+    first = next(t[1] for t in ticks if t[1] is not None)
+    assert (img.height, img.width, img.encoding, img.step) == (16, 16, "mono16", 32)
+    assert bytes(img.data) == first.raw.astype("<u2").tobytes()
+    assert list(fr.raw) == first.raw.reshape(-1).tolist() and fr.seq == first.seq
+
+
+def test_truth_is_only_in_its_own_channel(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = McapRecorder(path)
+    rec.truth({"secret_marker": 123.456})
+    rec.tick(RobotState(0.0, 0.0, np.zeros(7), np.zeros(7)), None, None, "x")
+    rec.close()
+    with open(path, "rb") as fh:
+        hits = [c.topic for _, c, m in make_reader(fh).iter_messages()
+                if b"secret_marker" in m.data]
+    assert hits == [TOPIC_TRUTH]
+    s = open_session(path)
+    assert s.truth() == [{"secret_marker": 123.456}] and "secret_marker" not in s.metadata
+
+
+def test_no_overwrite_without_force(tmp_path):
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(OutputExists, match="--force"):
+        McapRecorder(path)
+    assert path.read_bytes() == b"precious"
+    rec = McapRecorder(path, force=True)
+    rec.tick(RobotState(1.0, 1.0, np.zeros(2), np.zeros(2)), None, None, "x")
+    rec.close()
+    assert open_session(path).n_ticks == 1
+
+
+def test_recorder_copies_reused_arrays(tmp_path):
+    path = tmp_path / "run.mcap"
+    q = np.zeros(3)
+    raw = np.zeros((4, 4), np.uint16)
+    rec = McapRecorder(path)
+    for k in range(5):  # the caller reuses its buffers in place, as a tight loop would
+        q[:] = k
+        raw[:] = k
+        frame = TactileFrame(k, k, k, raw, raw.astype(np.float32))
+        rec.tick(RobotState(float(k), 0.0, q, q), frame, q, "x")
+    rec.close()
+    got = [(st.q[0], fr.raw[0, 0], cmd[0]) for st, fr, cmd, _ in open_session(path).ticks()]
+    assert got == [(k, k, k) for k in range(5)]
+
+
+def test_default_session_path(tmp_path):
+    now = datetime(2024, 3, 5, 14, 7, 9)
+    p = default_session_path("calibrate", tmp_path / "sessions", now)
+    assert p == tmp_path / "sessions" / "20240305-140709-calibrate.mcap"
+    p.parent.mkdir()
+    p.write_bytes(b"")
+    assert default_session_path("calibrate", tmp_path / "sessions", now).name == \
+        "20240305-140709-calibrate-2.mcap"
+
+
+def test_writer_failure_is_reported_at_close(tmp_path, monkeypatch):
+    path = tmp_path / "run.mcap"
+    rec = McapRecorder(path)
+
+    def broken(item):  # noqa: ANN001
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rec, "_write", broken)
+    rec.tick(RobotState(0.0, 0.0, np.zeros(2), np.zeros(2)), None, None, "x")
+    from tactcal.session import RecordingError
+    with pytest.raises(RecordingError, match="No space left"):
+        rec.close()
+    rec.tick(RobotState(0.0, 0.0, np.zeros(2), np.zeros(2)), None, None, "x")  # quiet now
+
+
+def test_schema_texts_name_their_dependencies():
+    assert "MSG: std_msgs/Header" in cdr.JOINT_STATE_SCHEMA
+    assert "MSG: geometry_msgs/Quaternion" in cdr.POSE_STAMPED_SCHEMA
+    assert TOPIC_TICK == "/tactcal/tick"
