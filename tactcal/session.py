@@ -537,6 +537,12 @@ class SessionEvent:
     data: dict
 
 
+def _event(e: dict) -> SessionEvent:
+    t = e.get("host_time")
+    return SessionEvent(float(t) if isinstance(t, int | float) else math.nan, str(e.get("kind")),
+                        str(e.get("text")), dict(e.get("data") or {}))
+
+
 class _Damage(Exception):
     """Where and why the readable part of a file ends (internal)."""
 
@@ -580,18 +586,29 @@ class Session:
 
     def ticks(self) -> Iterator[tuple[RobotState, TactileFrame | None, np.ndarray | None, str]]:
         """(state, frame the tick used, command sent, phase) in recorded order."""
+        return self._iter(events=False)  # type: ignore[return-value]
+
+    def stream(self) -> Iterator[tuple | SessionEvent]:
+        """Ticks (as from :meth:`ticks`) and events interleaved as they were recorded."""
+        return self._iter(events=True)
+
+    def _iter(self, events: bool) -> Iterator[tuple | SessionEvent]:
         frames: dict[int, TactileFrame] = {}
-        payload = b""
         try:
             for start, end, spans in self._segments:
                 buf = _chunk_records(self._data, start, end, check_crc=False)
                 for i in range(0, len(spans), 3):
+                    kind = spans[i + 2]
                     payload = buf[spans[i]:spans[i + 1]]
-                    if spans[i + 2]:
+                    if kind == 1:
                         frame = decode_frame(payload)
                         frames[frame.seq] = frame
                         if len(frames) > 64:  # ticks use the newest frame; keep a few, not all
                             del frames[next(iter(frames))]
+                        continue
+                    if kind == 2:
+                        if events:
+                            yield _event(json.loads(payload))
                         continue
                     state, q_cmd, phase, seq = decode_tick(payload)
                     frame = None
@@ -765,7 +782,7 @@ class _Scanner:
                         raise _Damage(f"{self.channels[ch][0]} messages {prev + 1}..{seq - 1} "
                                       "missing")
                     last_seq[ch] = seq
-                    spans += (p + 31, q, ch == frame_ch)
+                    spans += (p + 31, q, 1 if ch == frame_ch else 0)
                     if ch == tick_ch:
                         if p + 31 + 12 > q:
                             raise _Damage("tick message cut short")
@@ -781,6 +798,8 @@ class _Scanner:
                         raise _Damage(f"message on unknown channel {ch}")
                     if topic in (TOPIC_META, TOPIC_EVENTS, TOPIC_TRUTH):
                         meta.append((topic, buf[p + 31:q]))
+                        if topic == TOPIC_EVENTS:
+                            spans += (p + 31, q, 2)
             elif op == _OP_SCHEMA:
                 sc = Schema.read(RDS(io.BytesIO(buf[p + 9:q])))
                 self.schemas[sc.id] = sc.name
@@ -807,9 +826,7 @@ class _Scanner:
         s.t_start, s.t_end = t0, t1
         for m in parsed[TOPIC_META]:
             s.metadata.update(m)
-        for e in parsed[TOPIC_EVENTS]:
-            s._events.append(SessionEvent(float(e.get("host_time", math.nan)), str(e.get("kind")),
-                                          str(e.get("text")), dict(e.get("data") or {})))
+        s._events.extend(_event(e) for e in parsed[TOPIC_EVENTS])
         s._truth.extend(parsed[TOPIC_TRUTH])
         return spans
 

@@ -220,3 +220,21 @@ def test_schema_texts_name_their_dependencies():
     assert "MSG: std_msgs/Header" in cdr.JOINT_STATE_SCHEMA
     assert "MSG: geometry_msgs/Quaternion" in cdr.POSE_STAMPED_SCHEMA
     assert TOPIC_TICK == "/tactcal/tick"
+
+
+def test_bench_replay_command(tmp_path):
+    from typer.testing import CliRunner
+
+    from tactcal.cli import _register, app
+    from tactcal.commands.bench_replay import bench_replay, write_synthetic_session
+
+    _register()
+    out = CliRunner().invoke(app, ["bench", "replay", "--seconds", "2"])
+    assert out.exit_code == 0, out.output
+    assert "x real time" in out.output and "MB per recorded minute" in out.output
+    path = tmp_path / "syn.mcap"
+    write_synthetic_session(path, seconds=2.0)
+    calls = []
+    r = bench_replay(path, reestimate=lambda s: calls.append(s.n_ticks))
+    assert calls == [500] and r["ticks"] == 500 and r["frames"] == 500
+    assert r["recorded_s"] == pytest.approx(1.996) and r["x_realtime_total"] > 0
