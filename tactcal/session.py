@@ -719,7 +719,7 @@ class _Scanner:
                 return None
             if body_end > n:
                 what = {0x06: "a chunk"}.get(op, f"a record (opcode {op:#x})")
-                return f"truncated at byte {n} of {body_end} inside {what} starting at byte {p}"
+                return f"truncated: the file ends at byte {n}, inside {what} (bytes {p}-{body_end})"
             try:
                 if not seen_header:
                     if op != 0x01:
