@@ -34,7 +34,7 @@ err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
 
 
 # each module adds its commands to app / bench_app / sim_app when imported
-COMMAND_MODULES = ["calibrate", "bench_accuracy", "export_urdf"]
+COMMAND_MODULES = ["calibrate", "bench_accuracy", "bench_replay", "export_urdf"]
 
 
 def _register() -> None:
