@@ -27,8 +27,9 @@ from tactcal.commands.common import (
 )
 from tactcal.errors import InputError
 from tactcal.frames import rpy
+from tactcal.kinematics import ArmModel
 from tactcal.procedure import Calibration, CalibrationResult
-from tactcal.recording import NullRecorder
+from tactcal.session import McapRecorder, default_session_path
 
 
 def run_calibration(setup: Setup, recorder, reporter, velocity_noise: float = 0.0,  # noqa: ANN001
@@ -56,8 +57,21 @@ def calibrate(
     procedure: str = typer.Option("default", "--procedure", help="Procedure profile."),
     overrides: list[str] = typer.Option([], "--set", help="Procedure override KEY=VALUE, "
                                         "e.g. --set estimators.gamma_r=2.0 (repeatable)."),
+    record: Path = typer.Option(None, "--record", help="Session recording (.mcap); default: "
+                                "a timestamped file in ./sessions."),
+    replay: Path = typer.Option(None, "--replay", help="Re-run the estimators on a recording, "
+                                "without hardware."),
+    partial: bool = typer.Option(False, "--partial", help="With --replay: use the readable part "
+                                 "of a damaged recording."),
 ) -> None:
     """Calibrate the tactile tool's transform on the flange by touch."""
+    if replay is not None:
+        if sim or robot or sensor:
+            raise InputError("--replay needs no devices: drop --sim/--robot/--sensor")
+        check_writable(output, force)
+        setup = load_profiles(profile, sensor_profile, procedure, overrides)
+        _replay(setup, replay, partial, output, force, json_out)
+        return
     if sim and (robot or sensor):
         raise InputError("--sim replaces --robot/--sensor; give one or the other")
     if not sim and not (robot and sensor):
@@ -69,17 +83,30 @@ def calibrate(
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
         robot, sensor = "sim://", "sim://"
-    recorder = NullRecorder()
+    rec_path = record or default_session_path("calibrate")
+    check_writable(Path(rec_path), force)
+    velocity_noise = 0.001 if sim and sim_noise == "paper" else 0.0
+    recorder = McapRecorder(rec_path, force=force, joint_names=setup.robot_profile.joints,
+                            flange_pose=ArmModel(setup.robot_profile).fk)
+    recorder.metadata({
+        "command": ["tactcal", *sys.argv[1:]], "tactcal_version": __version__,
+        "robot": setup.robot_profile.model_dump(), "sensor": setup.sensor_profile.model_dump(),
+        "procedure": setup.procedure.model_dump(), "devices": {"robot": robot, "sensor": sensor},
+        "simulation": {"seed": seed, "noise": sim_noise} if sim else None,
+        "velocity_noise_m_s": velocity_noise, "noise_seed": seed,
+    })
+    if setup.world is not None:
+        recorder.truth(setup.world.truth())  # its own channel; no estimator reads it
     reporter = RichReporter(err)
     t_wall = time.monotonic()
     try:
         open_devices(setup, robot, sensor)
-        result = run_calibration(setup, recorder, reporter,
-                                 velocity_noise=0.001 if sim and sim_noise == "paper" else 0.0,
+        result = run_calibration(setup, recorder, reporter, velocity_noise=velocity_noise,
                                  seed=seed)
     finally:
-        recorder.close()
         setup.close()
+        recorder.close()
+        err.print(f"recording: {recorder.path}")
     wall = time.monotonic() - t_wall
     frame = result.frame
     frame.provenance.update({
@@ -151,3 +178,31 @@ def _print_summary(result: CalibrationResult, truth: np.ndarray | None, output: 
               f"{result.batch.n_samples} samples; robot moved {result.robot_time_s:.1f} s "
               f"({wall:.1f} s wall)")
     err.print(f"wrote {output}")
+
+
+def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
+            json_out: bool) -> None:
+    from tactcal.reestimate import reestimate
+
+    t0 = time.monotonic()
+    frame, est, info = reestimate(path, setup.robot_profile, setup.sensor_profile,
+                                  setup.procedure, allow_partial=partial)
+    wall = time.monotonic() - t0
+    if not info["complete"]:
+        err.print(f"[yellow]warning:[/] {info['problem']}; used the readable part")
+    frame.save(output, force=force)
+    truth = np.asarray(info["truth"][0]["e_T_s"]) if info["truth"] else None
+    err.print(f"re-estimated from {info['ticks']} recorded ticks in {wall:.1f} s")
+    if truth is not None:
+        e = pose_error(frame.T, truth)
+        err.print(f"error vs recorded truth: {e['translation_m'] * 1000:.3f} mm, "
+                  f"{np.degrees(e['rotation_rad']):.4f} deg")
+    err.print(f"wrote {output}")
+    if json_out:
+        out = {"tactcal_version": __version__, "output": str(output), "replay": str(path),
+               "frame": pose_json(frame.T), "ticks": info["ticks"], "complete": info["complete"],
+               "batch_rms_residual_m": info["batch"].rms_m, "wall_time_s": wall}
+        if truth is not None:
+            out["truth"] = pose_json(truth)
+            out["error"] = pose_error(frame.T, truth)
+        print_json(out)

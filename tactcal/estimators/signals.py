@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.signal import medfilt
-
-from tactcal.frames import log_so3
+from scipy.spatial.transform import Rotation
 
 
 def slope(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -35,7 +34,7 @@ def flange_velocity(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, m: int,
     sl = slice(m - half, m + half + 1)
     Rm = R_e[m]
     v_world = slope(t[sl], p_e[sl])
-    phi = np.array([log_so3(Rm.T @ R) for R in R_e[sl]])  # body-frame rotation vectors
+    phi = Rotation.from_matrix(np.einsum("ji,njk->nik", Rm, R_e[sl])).as_rotvec()  # body frame
     return Rm.T @ v_world, slope(t[sl], phi)
 
 
