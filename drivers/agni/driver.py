@@ -1,0 +1,494 @@
+"""The 16 x 16 tactile module on a serial line (AGNI protocol), read on its own thread.
+
+URL: ``serial://PORT[?OPTIONS]``. Everything after ``serial://`` is handed to
+pyserial's ``serial_for_url``, so ``serial:///dev/ttyACM0``,
+``serial://socket://127.0.0.1:7777``, ``serial://loop://`` and
+``serial://spy:///dev/ttyACM0?file=spy.txt`` all work. These query keys are
+the driver's own and are removed before pyserial sees the URL:
+
+``tick_s``      seconds per device-timestamp tick (default 1e-6: microseconds)
+``address``     ``check`` (default) or ``ignore`` the words' channel nibbles
+``timeout_s``   how long to wait for each configuration reply (default 1.0)
+``baudrate``    nominal baud rate (default 115200; USB CDC ignores it)
+
+Open sequence: stop any stream, drain the line, request the configuration,
+find a sensor with 512 bytes of data (of the profile's ``sensor_type_id`` if
+it names one), ask for serial number and topology (optional answers), set
+the profile's period, start streaming, then record ``baseline_frames``
+unloaded frames as the baseline before ``open()`` returns.
+
+Safety: :meth:`AgniSensor.latest` and :meth:`AgniSensor.check` raise
+:class:`~tactcal.errors.SafetyStop` when the newest frame is older than the
+profile's ``max_frame_age_s`` and :class:`~tactcal.errors.DeviceError` once
+the port is lost. The procedure calls ``latest()`` every tick, so either
+ends the run in a safe stop.
+"""
+
+from __future__ import annotations
+
+import collections
+import queue
+import select
+import threading
+import time
+from urllib.parse import parse_qsl, urlencode
+
+import numpy as np
+import serial
+
+from tactcal.devices import TactileFrame
+from tactcal.errors import DeviceError, InputError, SafetyStop
+from tactcal.profile import SensorProfile, load_sensor
+from tactcal.registry import DeviceContext, UrlError
+
+from . import protocol as P
+from .module16 import DATA_LENGTH, Module16Codec
+
+DEFAULT_TICK_S = 1e-6
+DRIVER_KEYS = ("tick_s", "address", "timeout_s", "baudrate")
+QUEUE_SIZE = 8192  # recorder queue: about 4 s at 1.9 kHz
+_RATE_WINDOW = 1024  # frames in the rate estimate
+_INTERVAL_WINDOW = 64  # frame intervals in the nominal-interval estimate
+
+
+def parse_serial_url(url: str) -> tuple[str, dict[str, str]]:
+    """``serial://REST?q`` -> (pyserial URL, driver options)."""
+    if not url.startswith("serial://"):
+        raise UrlError(f"sensor URL '{url}': expected serial://PORT, e.g. serial:///dev/ttyACM0")
+    rest = url[len("serial://"):]
+    port, _, query = rest.partition("?")
+    if not port:
+        raise UrlError(f"sensor URL '{url}': no port after serial://, e.g. serial:///dev/ttyACM0")
+    ours: dict[str, str] = {}
+    theirs: list[tuple[str, str]] = []
+    for key, value in parse_qsl(query, keep_blank_values=True):
+        (ours.__setitem__(key, value) if key in DRIVER_KEYS else theirs.append((key, value)))
+    if theirs and "://" not in port:
+        raise UrlError(f"sensor URL '{url}': unknown option(s) {', '.join(k for k, _ in theirs)} "
+                       f"(known: {', '.join(DRIVER_KEYS)})")
+    if theirs:
+        port += "?" + urlencode(theirs)
+    return port, ours
+
+
+def _float_option(url: str, opts: dict[str, str], key: str, default: float) -> float:
+    try:
+        value = float(opts.get(key, default))
+    except ValueError:
+        raise UrlError(f"sensor URL '{url}': {key}={opts[key]!r} is not a number") from None
+    if not value > 0:
+        raise UrlError(f"sensor URL '{url}': {key} must be > 0")
+    return value
+
+
+def sensor_from_url(url: str, ctx: DeviceContext) -> AgniSensor:
+    """Registry factory for ``serial://``; returns the driver unopened."""
+    port, opts = parse_serial_url(url)
+    address = opts.get("address", "check")
+    if address not in ("check", "ignore"):
+        raise UrlError(f"sensor URL '{url}': address must be check or ignore")
+    profile = ctx.sensor_profile if ctx.sensor_profile is not None else load_sensor("myrmex16")
+    return AgniSensor(
+        port, profile, url=url,
+        tick_s=_float_option(url, opts, "tick_s", DEFAULT_TICK_S),
+        check_address=address == "check",
+        reply_timeout_s=_float_option(url, opts, "timeout_s", 1.0),
+        baudrate=int(_float_option(url, opts, "baudrate", 115200)),
+    )
+
+
+class AgniSensor:
+    """A 16 x 16 module: configure, stream on a thread, newest frame + recorder queue."""
+
+    def __init__(self, port_url: str, profile: SensorProfile, *, url: str | None = None,
+                 tick_s: float = DEFAULT_TICK_S, check_address: bool = True,
+                 reply_timeout_s: float = 1.0, baudrate: int = 115200) -> None:
+        try:
+            self._codec = Module16Codec(profile)
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+        self.rows, self.cols = profile.rows, profile.cols
+        self.profile = profile
+        self.port_url = port_url
+        self.url = url or f"serial://{port_url}"
+        self.tick_s = tick_s
+        self.check_address = check_address
+        self.reply_timeout_s = reply_timeout_s
+        self.baudrate = baudrate
+
+        self.configuration: P.Configuration | None = None
+        self.sensor: P.SensorDescription | None = None
+        self.serial_number: str | None = None
+        self.topology: P.Topology | None = None
+        self.baseline: np.ndarray | None = None  # float32 (rows, cols)
+
+        self._port = None
+        self._fd: int | None = None
+        self._parser = P.ReplyParser()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._baseline_ready = threading.Event()
+        self._lost: str | None = None
+        self._newest: TactileFrame | None = None
+        self._queue: queue.Queue | None = None
+        self._open = False
+
+        # statistics (written by the reader thread only)
+        self._frames = 0
+        self._dropped = 0
+        self._repeated_ts = 0
+        self._queue_overflow = 0
+        self._device_errors = 0
+        self._last_device_error = ""
+        self._other_replies = 0
+        self._last_ts: int | None = None
+        self._ticks = 0  # unwrapped device time, ticks since the first frame
+        self._intervals: collections.deque = collections.deque(maxlen=_INTERVAL_WINDOW)
+        self._dev_times: collections.deque = collections.deque(maxlen=_RATE_WINDOW)
+        self._host_times: collections.deque = collections.deque(maxlen=_RATE_WINDOW)
+        self._base_sum: np.ndarray | None = None
+        self._base_n = 0
+        self._opened_at = 0.0
+
+    # ------------------------------------------------------------------ TactileSensor
+
+    def open(self) -> None:
+        if self._open:
+            return
+        try:
+            self._port = serial.serial_for_url(self.port_url, baudrate=self.baudrate,
+                                               timeout=0.05, write_timeout=1.0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise DeviceError(f"tactile sensor {self.url}: cannot open the port ({exc})") from None
+        try:
+            self._fd = self._port.fileno()
+        except (AttributeError, serial.SerialException, OSError, NotImplementedError):
+            self._fd = None
+            self._port.timeout = 0  # no descriptor to wait on: poll without blocking
+        try:
+            self._configure()
+            self._start()
+        except BaseException:
+            self.close()
+            raise
+        self._open = True
+
+    def latest(self) -> TactileFrame | None:
+        """The newest frame; raises on a stale frame or a lost port (see :meth:`check`)."""
+        self.check()
+        return self._newest
+
+    def check(self) -> None:
+        """Raise DeviceError if the port is lost, SafetyStop if the newest frame is stale."""
+        if self._lost is not None:
+            raise DeviceError(self._lost)
+        frame = self._newest
+        if frame is None or not self._open:
+            return
+        age = time.monotonic() - frame.host_time
+        limit = self.profile.max_frame_age_s
+        if age > limit:
+            raise SafetyStop(
+                f"tactile sensor {self.url}: newest frame is {age * 1e3:.0f} ms old "
+                f"(limit max_frame_age_s = {limit * 1e3:.0f} ms): the sensor stopped streaming "
+                f"or the line is down; check the cable and run 'tactcal doctor --sensor URL'")
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._thread = None
+        port, self._port = self._port, None
+        if port is not None:
+            try:
+                if self._lost is None:
+                    port.write(P.cmd_stop())
+                    port.flush()
+            except (serial.SerialException, OSError):
+                pass
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+        self._open = False
+
+    def __enter__(self) -> AgniSensor:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ extras
+
+    def frame_queue(self) -> queue.Queue:
+        """Every frame for the recorder (created on first call; oldest dropped when full)."""
+        if self._queue is None:
+            self._queue = queue.Queue(maxsize=QUEUE_SIZE)
+        return self._queue
+
+    def stats(self) -> dict:
+        now = time.monotonic()
+        newest = self._newest
+        dev = list(self._dev_times)
+        host = list(self._host_times)
+        rate = (len(dev) - 1) / (dev[-1] - dev[0]) if len(dev) > 2 and dev[-1] > dev[0] else 0.0
+        host_rate = ((len(host) - 1) / (host[-1] - host[0])
+                     if len(host) > 2 and host[-1] > host[0] else 0.0)
+        ps = self._parser.stats
+        errors = dict(ps.errors)
+        errors["device"] = self._device_errors
+        return {
+            "url": self.url,
+            "frames": self._frames,
+            "rate_hz": rate,
+            "host_rate_hz": host_rate,
+            "period_s": self.profile.period_s,
+            "dropped": self._dropped,
+            "repeated_timestamps": self._repeated_ts,
+            "checksum_errors": errors["checksum"],
+            "errors": errors,
+            "errors_total": sum(errors.values()),
+            "garbage_bytes": ps.garbage_bytes,
+            "last_device_error": self._last_device_error,
+            "age_s": (now - newest.host_time) if newest is not None else None,
+            "device_time_s": newest.device_time if newest is not None else None,
+            "queue_overflow": self._queue_overflow,
+            "lost": self._lost,
+        }
+
+    def describe(self) -> dict:
+        """What the device said about itself at open."""
+        cfg = self.configuration
+        topo = self.topology
+        return {
+            "version": cfg.version if cfg else None,
+            "device_id": cfg.device_id if cfg else None,
+            "sensors": [{"id": s.sensor_id, "type_id": s.type_id, "data_length": s.data_length}
+                        for s in (cfg.sensors if cfg else ())],
+            "module_sensor_id": self.sensor.sensor_id if self.sensor else None,
+            "serial_number": self.serial_number,
+            "topology": ({"rows": topo.rows, "cols": topo.cols, "cells": [list(c) for c in topo.cells]}
+                         if topo else None),
+            "period_s": self.profile.period_s,
+            "tick_s": self.tick_s,
+        }
+
+    # ------------------------------------------------------------------ I/O
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceError(f"tactile sensor {self.url}: cannot write to the port ({exc})") from None
+
+    def _read_some(self) -> bytes:
+        port = self._port
+        if self._fd is not None:
+            ready, _, _ = select.select([self._fd], [], [], 0.05)
+            if not ready:
+                return b""
+            return port.read(port.in_waiting or 1)
+        data = port.read(65536)
+        if not data:
+            time.sleep(0.0005)
+        return data
+
+    def _drain(self, quiet_s: float = 0.03, max_s: float = 0.5) -> None:
+        """Read and discard until the line has been quiet for ``quiet_s``."""
+        end = time.monotonic() + max_s
+        last = time.monotonic()
+        while time.monotonic() < end and time.monotonic() - last < quiet_s:
+            try:
+                if self._read_some():
+                    last = time.monotonic()
+            except (serial.SerialException, OSError) as exc:
+                raise DeviceError(f"tactile sensor {self.url}: port failed ({exc})") from None
+        self._parser.clear()
+
+    def _request(self, cmd: bytes, want: int, timeout_s: float) -> P.Reply | None:
+        self._write(cmd)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                data = self._read_some()
+            except (serial.SerialException, OSError) as exc:
+                raise DeviceError(f"tactile sensor {self.url}: port failed ({exc})") from None
+            for item in self._parser.feed(data):
+                if isinstance(item, P.Reply):
+                    if item.did == want:
+                        return item
+                    if item.did == P.DID_ERROR:
+                        self._last_device_error = item.error_text()
+        return None
+
+    def _configure(self) -> None:
+        reply = None
+        for _ in range(3):
+            self._write(P.cmd_stop())
+            self._drain()
+            reply = self._request(P.cmd_config_request(), P.DID_CONFIG, self.reply_timeout_s)
+            if reply is not None:
+                break
+        if reply is None:
+            hint = f" (it said: {self._last_device_error})" if self._last_device_error else ""
+            raise DeviceError(f"tactile sensor {self.url}: no configuration reply to 3 requests"
+                              f"{hint}; is this an AGNI serial device, powered and not in use?")
+        try:
+            cfg = reply.configuration()
+        except (IndexError, ValueError):
+            raise DeviceError(f"tactile sensor {self.url}: malformed configuration reply") from None
+        self.configuration = cfg
+        if not 0 < cfg.version <= P.PROTOCOL_VERSION:
+            raise DeviceError(f"tactile sensor {self.url}: protocol version {cfg.version} is not "
+                              f"supported (known: 1)")
+        want_type = self.profile.sensor_type_id
+        found = [s for s in cfg.sensors if s.data_length == DATA_LENGTH
+                 and (want_type is None or s.type_id == want_type)]
+        if not found:
+            listed = ", ".join(f"#{s.sensor_id} type 0x{s.type_id:04X} with {s.data_length} bytes"
+                               for s in cfg.sensors) or "none"
+            need = f" of type 0x{want_type:04X}" if want_type is not None else ""
+            raise DeviceError(
+                f"tactile sensor {self.url}: no 16 x 16 module (a sensor with {DATA_LENGTH} bytes "
+                f"of data{need}, as profile '{self.profile.name}' needs); the device reports: "
+                f"{listed}")
+        self.sensor = found[0]
+        serial_reply = self._request(P.cmd_serial_request(), P.DID_SERIAL, 0.3)
+        if serial_reply is not None:
+            self.serial_number = serial_reply.serial_number()
+        topo = self._request(P.cmd_topology_request(), P.DID_TOPOLOGY, 0.3)
+        if topo is not None:
+            try:
+                self.topology = topo.topology()
+            except IndexError:
+                self.topology = None
+        try:
+            self._write(P.cmd_period(self.sensor.sensor_id, self.profile.period_s))
+        except ValueError as exc:
+            raise InputError(f"sensor profile '{self.profile.name}': period_s: {exc}") from None
+
+    def _start(self) -> None:
+        sid = self.sensor.sensor_id
+        self._parser = P.ReplyParser({sid: DATA_LENGTH},
+                                     {sid: self._codec.addresses_ok} if self.check_address else None)
+        self._baseline_ready.clear()
+        self._stop.clear()
+        self._write(P.cmd_start_all())
+        self._opened_at = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="agni-reader", daemon=True)
+        self._thread.start()
+        n = self.profile.baseline_frames
+        wait_s = 1.0 + 3.0 * n * self.profile.period_s
+        if not self._baseline_ready.wait(wait_s):
+            if self._lost is not None:
+                raise DeviceError(self._lost)
+            raise DeviceError(
+                f"tactile sensor {self.url}: only {self._base_n} of {n} baseline frames within "
+                f"{wait_s:.1f} s after starting the stream ({self._parser.stats.errors}); "
+                f"is the period right and the line clean?")
+
+    # ------------------------------------------------------------------ reader thread
+
+    def _run(self) -> None:
+        sid = self.sensor.sensor_id
+        while not self._stop.is_set():
+            try:
+                data = self._read_some()
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                if not self._stop.is_set():
+                    self._lost = (f"tactile sensor {self.url}: port lost ({exc}); stopped. "
+                                  f"Check the USB cable, then run 'tactcal doctor --sensor URL'")
+                return
+            if not data:
+                continue
+            t = time.monotonic()
+            for item in self._parser.feed(data):
+                if isinstance(item, P.DataFrames):
+                    if item.did == sid:
+                        self._on_frames(item, t)
+                elif item.did == P.DID_ERROR:
+                    self._device_errors += 1
+                    self._last_device_error = item.error_text()
+                else:
+                    self._other_replies += 1
+
+    def _on_frames(self, batch: P.DataFrames, t: float) -> None:
+        raw = self._codec.decode(batch.payload)  # (n, 16, 16) uint16
+        ticks = self._unwrap(batch.timestamps)
+        dev_t = ticks * self.tick_s
+        start = 0
+        if self.baseline is None:
+            start = self._accumulate_baseline(raw)
+            if self.baseline is None:
+                return
+        raw = raw[start:]
+        n = raw.shape[0]
+        if n == 0:
+            return
+        pressure = np.maximum(raw.astype(np.float32) - self.baseline, 0.0)
+        seq0 = self._frames
+        self._frames += n
+        self._dev_times.extend(dev_t[start:].tolist())
+        self._host_times.extend([t] * n)
+        q = self._queue
+        if q is not None:
+            for i in range(n - 1):
+                self._enqueue(q, TactileFrame(t, float(dev_t[start + i]), seq0 + i, raw[i],
+                                              pressure[i]))
+        newest = TactileFrame(t, float(dev_t[-1]), seq0 + n - 1, raw[-1], pressure[-1])
+        if q is not None:
+            self._enqueue(q, newest)
+        self._newest = newest
+
+    def _enqueue(self, q: queue.Queue, frame: TactileFrame) -> None:
+        try:
+            q.put_nowait(frame)
+        except queue.Full:
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                pass
+            self._queue_overflow += 1
+            q.put_nowait(frame)
+
+    def _unwrap(self, ts: np.ndarray) -> np.ndarray:
+        """uint32 device stamps -> int64 ticks since the first frame; counts dropped frames."""
+        first = self._last_ts is None
+        deltas = np.empty(ts.shape[0], dtype=np.int64)
+        deltas[0] = 0 if first else (int(ts[0]) - self._last_ts) & 0xFFFFFFFF
+        if ts.shape[0] > 1:
+            deltas[1:] = np.diff(ts).astype(np.uint32)  # modulo 2**32: survives the wrap
+        self._last_ts = int(ts[-1])
+        ticks = self._ticks + np.cumsum(deltas)
+        self._ticks = int(ticks[-1])
+        real = deltas[1:] if first else deltas
+        if real.size:
+            self._count_drops(real)
+        return ticks
+
+    def _count_drops(self, deltas: np.ndarray) -> None:
+        if len(self._intervals) >= 8:
+            nominal = float(np.median(self._intervals))
+        else:
+            nominal = self.profile.period_s / self.tick_s
+        self._repeated_ts += int(np.count_nonzero(deltas == 0))
+        if nominal > 0:
+            gaps = deltas[deltas > 1.5 * nominal]
+            if gaps.size:
+                self._dropped += int(np.sum(np.rint(gaps / nominal).astype(np.int64) - 1))
+        regular = deltas[(deltas > 0) & (deltas <= 1.5 * nominal)] if nominal > 0 else deltas
+        self._intervals.extend(regular.tolist()[-_INTERVAL_WINDOW:])
+
+    def _accumulate_baseline(self, raw: np.ndarray) -> int:
+        """Add frames to the unloaded-baseline mean; returns how many this batch used."""
+        need = self.profile.baseline_frames - self._base_n
+        use = raw[:need]
+        if self._base_sum is None:
+            self._base_sum = np.zeros((self.rows, self.cols), dtype=np.float64)
+        self._base_sum += use.sum(axis=0, dtype=np.float64)
+        self._base_n += use.shape[0]
+        if self._base_n >= self.profile.baseline_frames:
+            self.baseline = (self._base_sum / self._base_n).astype(np.float32)
+            self._baseline_ready.set()
+        return use.shape[0]

@@ -1,0 +1,74 @@
+"""The 16 x 16 tactile module's data: 256 little-endian words -> taxel grid.
+
+Each 16-bit word holds a 4-bit ADC channel address (top nibble) and a 12-bit
+reading (low bits; larger = more pressure in this module generation). The
+words come in ADC scan order, not row-major: the sensor profile's
+``taxel_map`` says which taxel each word belongs to (``taxel_map[k]`` is the
+row-major taxel index of word ``k``; ``identity`` by default).
+
+Channel address convention: the module multiplexes 16 channels on each of
+16 ADCs and scans channel-major (for each channel, every ADC in turn), as the
+public AGNI Teensy firmware does, so word ``k`` carries channel ``k // 16``.
+Checking that nibble catches a misaligned frame that happened to pass the
+8-bit XOR; the driver can be told to ignore it (``?address=ignore``) for a
+firmware with another scan order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tactcal.profile import SensorProfile
+
+ROWS = COLS = 16
+N_WORDS = ROWS * COLS
+DATA_LENGTH = 2 * N_WORDS  # bytes in one data frame's sensor data
+VALUE_MASK = 0x0FFF
+FULL_SCALE = VALUE_MASK
+
+
+def expected_channels() -> np.ndarray:
+    """Channel address of every word slot (uint16, shape (256,))."""
+    return (np.arange(N_WORDS, dtype=np.uint16) // COLS).astype(np.uint16)
+
+
+def taxel_of_word(profile: SensorProfile) -> np.ndarray:
+    """The profile's map as an index array: word k -> row-major taxel index."""
+    if (profile.rows, profile.cols) != (ROWS, COLS):
+        raise ValueError(f"sensor profile '{profile.name}' is {profile.rows} x {profile.cols}; "
+                         f"the AGNI 16 x 16 module needs rows: 16 and cols: 16")
+    if profile.taxel_map == "identity":
+        return np.arange(N_WORDS, dtype=np.intp)
+    return np.asarray(profile.taxel_map, dtype=np.intp)
+
+
+class Module16Codec:
+    """Decode (driver) and encode (emulator) the module's 512-byte data, in bulk."""
+
+    def __init__(self, profile: SensorProfile) -> None:
+        self.taxel_of_word = taxel_of_word(profile)
+        self.word_of_taxel = np.argsort(self.taxel_of_word)  # the inverse permutation
+        self.channels = expected_channels()
+        self._address_bits = (self.channels << 12).astype(np.uint16)
+
+    @staticmethod
+    def words(payload: np.ndarray) -> np.ndarray:
+        """(n, 512) uint8 -> (n, 256) uint16, little-endian."""
+        p = np.ascontiguousarray(payload, dtype=np.uint8)
+        return p.view("<u2").reshape(p.shape[0], N_WORDS)
+
+    def decode(self, payload: np.ndarray) -> np.ndarray:
+        """(n, 512) uint8 sensor data -> (n, 16, 16) uint16 readings on the grid."""
+        w = self.words(payload)
+        values = (w & VALUE_MASK).astype(np.uint16)
+        return values[:, self.word_of_taxel].reshape(w.shape[0], ROWS, COLS)
+
+    def addresses_ok(self, payload: np.ndarray) -> np.ndarray:
+        """Per frame: does every word carry the channel address of its slot?"""
+        w = self.words(payload)
+        return ((w >> 12) == self.channels).all(axis=1)
+
+    def encode(self, raw: np.ndarray) -> bytes:
+        """(16, 16) readings on the grid -> the 512 bytes the module sends."""
+        flat = np.clip(np.asarray(raw).reshape(N_WORDS), 0, VALUE_MASK).astype(np.uint16)
+        return (flat[self.taxel_of_word] | self._address_bits).astype("<u2").tobytes()
