@@ -34,6 +34,8 @@ err_console = Console(stderr=True)
 
 def _register() -> None:
     # each module adds its commands to app / bench_app / sim_app
+    import tactcal.commands.bench_parser  # noqa: F401
+    import tactcal.commands.sim_sensor  # noqa: F401
     from tactcal.commands import calibrate  # noqa: F401
 
 

@@ -10,6 +10,9 @@ the driver's own and are removed before pyserial sees the URL:
 ``address``     ``check`` (default) or ``ignore`` the words' channel nibbles
 ``timeout_s``   how long to wait for each configuration reply (default 1.0)
 ``baudrate``    nominal baud rate (default 115200; USB CDC ignores it)
+``read_interval_s``  least time between two reads (default 0.001): at 1.9 kHz a read
+                then takes about two frames at once, halving the reader's wake-ups
+                (and its share of the interpreter lock) for at most 1 ms of latency
 
 Open sequence: stop any stream, drain the line, request the configuration,
 find a sensor with 512 bytes of data (of the profile's ``sensor_type_id`` if
@@ -45,7 +48,8 @@ from . import protocol as P
 from .module16 import DATA_LENGTH, Module16Codec
 
 DEFAULT_TICK_S = 1e-6
-DRIVER_KEYS = ("tick_s", "address", "timeout_s", "baudrate")
+DRIVER_KEYS = ("tick_s", "address", "timeout_s", "baudrate", "read_interval_s")
+STREAM_DIDS = frozenset({P.DID_ERROR, P.DID_DEBUG})  # replies expected while streaming
 QUEUE_SIZE = 8192  # recorder queue: about 4 s at 1.9 kHz
 _RATE_WINDOW = 1024  # frames in the rate estimate
 _INTERVAL_WINDOW = 64  # frame intervals in the nominal-interval estimate
@@ -71,13 +75,14 @@ def parse_serial_url(url: str) -> tuple[str, dict[str, str]]:
     return port, ours
 
 
-def _float_option(url: str, opts: dict[str, str], key: str, default: float) -> float:
+def _float_option(url: str, opts: dict[str, str], key: str, default: float,
+                  allow_zero: bool = False) -> float:
     try:
         value = float(opts.get(key, default))
     except ValueError:
         raise UrlError(f"sensor URL '{url}': {key}={opts[key]!r} is not a number") from None
-    if not value > 0:
-        raise UrlError(f"sensor URL '{url}': {key} must be > 0")
+    if not (value >= 0 if allow_zero else value > 0) or value != value or value == float("inf"):
+        raise UrlError(f"sensor URL '{url}': {key} must be {'>=' if allow_zero else '>'} 0")
     return value
 
 
@@ -94,6 +99,7 @@ def sensor_from_url(url: str, ctx: DeviceContext) -> AgniSensor:
         check_address=address == "check",
         reply_timeout_s=_float_option(url, opts, "timeout_s", 1.0),
         baudrate=int(_float_option(url, opts, "baudrate", 115200)),
+        read_interval_s=_float_option(url, opts, "read_interval_s", 0.001, allow_zero=True),
     )
 
 
@@ -102,7 +108,8 @@ class AgniSensor:
 
     def __init__(self, port_url: str, profile: SensorProfile, *, url: str | None = None,
                  tick_s: float = DEFAULT_TICK_S, check_address: bool = True,
-                 reply_timeout_s: float = 1.0, baudrate: int = 115200) -> None:
+                 reply_timeout_s: float = 1.0, baudrate: int = 115200,
+                 read_interval_s: float = 0.001) -> None:
         try:
             self._codec = Module16Codec(profile)
         except ValueError as exc:
@@ -115,6 +122,7 @@ class AgniSensor:
         self.check_address = check_address
         self.reply_timeout_s = reply_timeout_s
         self.baudrate = baudrate
+        self.read_interval_s = read_interval_s
 
         self.configuration: P.Configuration | None = None
         self.sensor: P.SensorDescription | None = None
@@ -144,6 +152,8 @@ class AgniSensor:
         self._last_ts: int | None = None
         self._ticks = 0  # unwrapped device time, ticks since the first frame
         self._intervals: collections.deque = collections.deque(maxlen=_INTERVAL_WINDOW)
+        self._nominal = profile.period_s / tick_s  # ticks per frame, refined from the stream
+        self._since_nominal = 0
         self._dev_times: collections.deque = collections.deque(maxlen=_RATE_WINDOW)
         self._host_times: collections.deque = collections.deque(maxlen=_RATE_WINDOW)
         self._base_sum: np.ndarray | None = None
@@ -230,7 +240,7 @@ class AgniSensor:
     def stats(self) -> dict:
         now = time.monotonic()
         newest = self._newest
-        dev = list(self._dev_times)
+        dev = [x * self.tick_s for x in list(self._dev_times)]
         host = list(self._host_times)
         rate = (len(dev) - 1) / (dev[-1] - dev[0]) if len(dev) > 2 and dev[-1] > dev[0] else 0.0
         host_rate = ((len(host) - 1) / (host[-1] - host[0])
@@ -368,10 +378,25 @@ class AgniSensor:
         except ValueError as exc:
             raise InputError(f"sensor profile '{self.profile.name}': period_s: {exc}") from None
 
+    def attach(self, sensor: P.SensorDescription) -> None:
+        """Expect data frames of ``sensor`` from now on (open() does this after configuring).
+
+        Without a port, :meth:`feed_bytes` then decodes captured bytes: replay of
+        a spy:// log, the parser benchmark.
+        """
+        self.sensor = sensor
+        sid = sensor.sensor_id
+        self._parser = P.ReplyParser(
+            {sid: DATA_LENGTH},
+            {sid: self._codec.address_ok_at} if self.check_address else None,
+            accept=STREAM_DIDS | {sid})
+
+    def feed_bytes(self, data: bytes, host_time: float) -> None:
+        """Process bytes as if they had just been read from the port."""
+        self._process(data, host_time)
+
     def _start(self) -> None:
-        sid = self.sensor.sensor_id
-        self._parser = P.ReplyParser({sid: DATA_LENGTH},
-                                     {sid: self._codec.addresses_ok} if self.check_address else None)
+        self.attach(self.sensor)
         self._baseline_ready.clear()
         self._stop.clear()
         self._write(P.cmd_start_all())
@@ -391,8 +416,12 @@ class AgniSensor:
     # ------------------------------------------------------------------ reader thread
 
     def _run(self) -> None:
-        sid = self.sensor.sensor_id
+        last_read = 0.0
         while not self._stop.is_set():
+            wait = last_read + self.read_interval_s - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            last_read = time.monotonic()
             try:
                 data = self._read_some()
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
@@ -402,41 +431,48 @@ class AgniSensor:
                 return
             if not data:
                 continue
-            t = time.monotonic()
-            for item in self._parser.feed(data):
-                if isinstance(item, P.DataFrames):
-                    if item.did == sid:
-                        self._on_frames(item, t)
-                elif item.did == P.DID_ERROR:
-                    self._device_errors += 1
-                    self._last_device_error = item.error_text()
-                else:
-                    self._other_replies += 1
+            self._process(data, time.monotonic())
+
+    def _process(self, data: bytes, t: float) -> None:
+        """One read's bytes: parse, decode, publish (the whole hot path, also benchmarked)."""
+        sid = self.sensor.sensor_id
+        for item in self._parser.feed(data):
+            if isinstance(item, P.DataFrames):
+                if item.did == sid:
+                    self._on_frames(item, t)
+            elif item.did == P.DID_ERROR:
+                self._device_errors += 1
+                self._last_device_error = item.error_text()
+            else:
+                self._other_replies += 1
 
     def _on_frames(self, batch: P.DataFrames, t: float) -> None:
         raw = self._codec.decode(batch.payload)  # (n, 16, 16) uint16
         ticks = self._unwrap(batch.timestamps)
-        dev_t = ticks * self.tick_s
         start = 0
         if self.baseline is None:
             start = self._accumulate_baseline(raw)
             if self.baseline is None:
                 return
-        raw = raw[start:]
+            raw, ticks = raw[start:], ticks[start:]
         n = raw.shape[0]
         if n == 0:
             return
-        pressure = np.maximum(raw.astype(np.float32) - self.baseline, 0.0)
+        pressure = np.subtract(raw, self.baseline, dtype=np.float32)
+        np.maximum(pressure, 0.0, out=pressure)
+        tick_s = self.tick_s
         seq0 = self._frames
         self._frames += n
-        self._dev_times.extend(dev_t[start:].tolist())
-        self._host_times.extend([t] * n)
+        self._dev_times.extend(ticks)  # ticks, converted to seconds in stats()
+        if n == 1:
+            self._host_times.append(t)
+        else:
+            self._host_times.extend([t] * n)
         q = self._queue
         if q is not None:
             for i in range(n - 1):
-                self._enqueue(q, TactileFrame(t, float(dev_t[start + i]), seq0 + i, raw[i],
-                                              pressure[i]))
-        newest = TactileFrame(t, float(dev_t[-1]), seq0 + n - 1, raw[-1], pressure[-1])
+                self._enqueue(q, TactileFrame(t, ticks[i] * tick_s, seq0 + i, raw[i], pressure[i]))
+        newest = TactileFrame(t, ticks[-1] * tick_s, seq0 + n - 1, raw[-1], pressure[-1])
         if q is not None:
             self._enqueue(q, newest)
         self._newest = newest
@@ -452,33 +488,40 @@ class AgniSensor:
             self._queue_overflow += 1
             q.put_nowait(frame)
 
-    def _unwrap(self, ts: np.ndarray) -> np.ndarray:
-        """uint32 device stamps -> int64 ticks since the first frame; counts dropped frames."""
-        first = self._last_ts is None
-        deltas = np.empty(ts.shape[0], dtype=np.int64)
-        deltas[0] = 0 if first else (int(ts[0]) - self._last_ts) & 0xFFFFFFFF
-        if ts.shape[0] > 1:
-            deltas[1:] = np.diff(ts).astype(np.uint32)  # modulo 2**32: survives the wrap
-        self._last_ts = int(ts[-1])
-        ticks = self._ticks + np.cumsum(deltas)
-        self._ticks = int(ticks[-1])
-        real = deltas[1:] if first else deltas
-        if real.size:
-            self._count_drops(real)
-        return ticks
+    def _unwrap(self, stamps: list[int]) -> list[int]:
+        """uint32 device stamps -> ticks since the first frame (unwrapped); counts drops."""
+        out = []
+        last, ticks = self._last_ts, self._ticks
+        for stamp in stamps:
+            if last is not None:
+                delta = (stamp - last) & 0xFFFFFFFF  # modulo 2**32: survives the wrap
+                ticks += delta
+                self._count_drop(delta)
+            last = stamp
+            out.append(ticks)
+        self._last_ts, self._ticks = last, ticks
+        return out
 
-    def _count_drops(self, deltas: np.ndarray) -> None:
-        if len(self._intervals) >= 8:
-            nominal = float(np.median(self._intervals))
-        else:
-            nominal = self.profile.period_s / self.tick_s
-        self._repeated_ts += int(np.count_nonzero(deltas == 0))
-        if nominal > 0:
-            gaps = deltas[deltas > 1.5 * nominal]
-            if gaps.size:
-                self._dropped += int(np.sum(np.rint(gaps / nominal).astype(np.int64) - 1))
-        regular = deltas[(deltas > 0) & (deltas <= 1.5 * nominal)] if nominal > 0 else deltas
-        self._intervals.extend(regular.tolist()[-_INTERVAL_WINDOW:])
+    def _count_drop(self, delta: int) -> None:
+        """Frames missing before one arriving ``delta`` ticks after the previous one.
+
+        The nominal interval is the median of recent regular intervals (the
+        commanded period until there are some), so a device that cannot reach
+        the commanded rate is not counted as dropping frames.
+        """
+        nominal = self._nominal
+        if delta == 0:
+            self._repeated_ts += 1
+            return
+        if delta > 1.5 * nominal:
+            self._dropped += round(delta / nominal) - 1
+            if len(self._intervals) >= 8:
+                return
+        self._intervals.append(delta)
+        self._since_nominal += 1
+        if self._since_nominal >= 16 and len(self._intervals) >= 8:
+            self._nominal = float(np.median(self._intervals))
+            self._since_nominal = 0
 
     def _accumulate_baseline(self, raw: np.ndarray) -> int:
         """Add frames to the unloaded-baseline mean; returns how many this batch used."""

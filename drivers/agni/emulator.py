@@ -44,7 +44,7 @@ DEFAULT_DEVICE_ID = 0x01  # "prototype" in the public device_types.yaml
 FAULT_KINDS = ("garbage", "bitflip", "truncate", "drop", "pause", "disconnect")
 RANDOM_KINDS = ("garbage", "bitflip", "truncate")
 _OUT_LIMIT = 1 << 16  # bytes queued for a host that does not read before frames are dropped
-_CATCH_UP = 8  # frames sent back-to-back at most when the emulator falls behind
+_CATCH_UP_S = 0.1  # backlog sent back-to-back when the emulator falls behind (a device FIFO)
 
 
 class StillPattern:
@@ -310,11 +310,12 @@ class EmulatedSensor:
         if now < self._next_t:
             return
         due = int((now - self._next_t) / self.period_s) + 1
-        if due > _CATCH_UP:  # fell far behind (host machine busy): the device moves on
-            skipped = due - _CATCH_UP
+        limit = max(1, int(_CATCH_UP_S / self.period_s))
+        if due > limit:  # fell far behind (host machine busy): the device moves on
+            skipped = due - limit
             self._frame_index += skipped
             self._next_t += skipped * self.period_s
-            due = _CATCH_UP
+            due = limit
         for _ in range(due):
             self._emit(self._next_t)
             self._next_t += self.period_s

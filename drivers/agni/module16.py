@@ -25,6 +25,7 @@ N_WORDS = ROWS * COLS
 DATA_LENGTH = 2 * N_WORDS  # bytes in one data frame's sensor data
 VALUE_MASK = 0x0FFF
 FULL_SCALE = VALUE_MASK
+_TOP_NIBBLE = bytes(b >> 4 for b in range(256))
 
 
 def expected_channels() -> np.ndarray:
@@ -48,8 +49,10 @@ class Module16Codec:
     def __init__(self, profile: SensorProfile) -> None:
         self.taxel_of_word = taxel_of_word(profile)
         self.word_of_taxel = np.argsort(self.taxel_of_word)  # the inverse permutation
+        self.identity = bool(np.array_equal(self.taxel_of_word, np.arange(N_WORDS)))
         self.channels = expected_channels()
         self._address_bits = (self.channels << 12).astype(np.uint16)
+        self._expected_top = bytes(self.channels.astype(np.uint8).tolist())
 
     @staticmethod
     def words(payload: np.ndarray) -> np.ndarray:
@@ -60,13 +63,23 @@ class Module16Codec:
     def decode(self, payload: np.ndarray) -> np.ndarray:
         """(n, 512) uint8 sensor data -> (n, 16, 16) uint16 readings on the grid."""
         w = self.words(payload)
-        values = (w & VALUE_MASK).astype(np.uint16)
-        return values[:, self.word_of_taxel].reshape(w.shape[0], ROWS, COLS)
+        values = w & np.uint16(VALUE_MASK)
+        if not self.identity:
+            values = values[:, self.word_of_taxel]
+        return values.reshape(w.shape[0], ROWS, COLS)
 
     def addresses_ok(self, payload: np.ndarray) -> np.ndarray:
         """Per frame: does every word carry the channel address of its slot?"""
         w = self.words(payload)
         return ((w >> 12) == self.channels).all(axis=1)
+
+    def address_ok_at(self, buf: bytes, start: int) -> bool:
+        """The same check on one frame's data inside ``buf`` (the parser's validator).
+
+        Bytes only (the high byte of each little-endian word, its top nibble
+        via a translation table): a few C calls, no NumPy overhead per frame.
+        """
+        return buf[start + 1:start + DATA_LENGTH:2].translate(_TOP_NIBBLE) == self._expected_top
 
     def encode(self, raw: np.ndarray) -> bytes:
         """(16, 16) readings on the grid -> the 512 bytes the module sends."""

@@ -266,11 +266,11 @@ class DataFrames:
     """A run of data frames of one sensor that passed every check, in arrival order."""
 
     did: int
-    timestamps: np.ndarray  # uint32 (n,), device ticks
-    payload: np.ndarray  # uint8 (n, data_length), a copy
+    timestamps: list[int]  # uint32 device ticks, one per frame
+    payload: np.ndarray  # uint8 (n, data_length), a read-only view of the received bytes
 
     def __len__(self) -> int:
-        return int(self.timestamps.shape[0])
+        return len(self.timestamps)
 
 
 @dataclass(frozen=True, slots=True)
@@ -367,7 +367,7 @@ class _StreamParser:
         while True:
             h = buf.find(HEADER, pos)
             if h < 0:
-                keep = n - 1 if n and buf[-1] == HDR1 else n  # a header may be split
+                keep = max(pos, n - 1) if n and buf[-1] == HDR1 else n  # a header may be split
                 self._skip(pos, keep)
                 pos = keep
                 break
@@ -409,7 +409,8 @@ class _StreamParser:
         raise NotImplementedError
 
 
-Validator = Callable[[np.ndarray], np.ndarray]  # (n, data_length) uint8 -> bool (n,)
+Validator = Callable[[bytes, int], bool]  # (buffer, offset of a frame's data) -> data is sound
+_U32 = struct.Struct("<I")
 
 
 class ReplyParser(_StreamParser):
@@ -418,14 +419,18 @@ class ReplyParser(_StreamParser):
     ``validators`` may add a per-sensor check of the data (for the 16 x 16
     module: the channel address nibbles); a frame that fails it counts as an
     ``address`` error and is dropped like one with a bad checksum.
+    ``accept`` (DIDs) narrows what counts as a frame start: while streaming,
+    a frame cut after its two header bytes would otherwise read as a valid
+    4-byte ping answer (``F0 C4 F0 C4``) made of the next frame's header.
     """
 
     def __init__(self, data_lengths: dict[int, int] | None = None,
-                 validators: dict[int, Validator] | None = None) -> None:
+                 validators: dict[int, Validator] | None = None,
+                 accept: set[int] | None = None) -> None:
         super().__init__()
         self.data_lengths: dict[int, int] = dict(data_lengths or {})
         self.validators: dict[int, Validator] = dict(validators or {})
-        self._arr: np.ndarray | None = None
+        self.accept = None if accept is None else frozenset(accept)
 
     def set_data_lengths(self, lengths: dict[int, int]) -> None:
         self.data_lengths = dict(lengths)
@@ -435,6 +440,8 @@ class ReplyParser(_StreamParser):
         if n < 3:
             return NEED_MORE
         did = buf[pos + 2]
+        if self.accept is not None and did not in self.accept:
+            return INVALID
         if DID_DATA_FIRST <= did <= DID_DATA_LAST:
             dl = self.data_lengths.get(did)
             return INVALID if dl is None else DATA_OFFSET + dl + 1
@@ -467,43 +474,38 @@ class ReplyParser(_StreamParser):
             off += 1 + buf[off]
         return off + 1 - pos
 
-    def feed(self, data: bytes) -> list:
-        self._arr = None
-        return super().feed(data)
-
     def _take(self, buf: bytes, pos: int, length: int, out: list) -> int:
         did = buf[pos + 2]
         if not DID_DATA_FIRST <= did <= DID_DATA_LAST:
             return super()._take(buf, pos, length, out)
-        # fast path: check every consecutive data frame of this sensor in one NumPy pass
-        if self._arr is None or self._arr.base is not buf:
-            self._arr = np.frombuffer(buf, dtype=np.uint8)
-        arr = self._arr
-        k_max = (len(buf) - pos) // length
-        starts = pos + length * np.arange(k_max)
-        same = (arr[starts] == HDR1) & (arr[starts + 1] == HDR2) & (arr[starts + 2] == did)
-        k = k_max if same.all() else int(np.argmin(same))
-        block = arr[pos:pos + k * length].reshape(k, length)
-        good = np.bitwise_xor.reduce(block, axis=1) == 0
+        # fast path: every consecutive data frame of this sensor, checked in one NumPy pass
+        tag = buf[pos:pos + 3]
+        k, end = 1, pos + length
+        while end + length <= len(buf) and buf.startswith(tag, end):
+            k += 1
+            end += length
+        block = np.frombuffer(buf, dtype=np.uint8, count=end - pos, offset=pos).reshape(k, length)
+        good = (np.bitwise_xor.reduce(block, axis=1) == 0).tolist()
         validator = self.validators.get(did)
-        if validator is not None and good.any():
-            checked = validator(block[:, DATA_OFFSET:-1])
-            address_bad = good & ~checked
-            good &= checked
-        else:
-            address_bad = None
-        n_ok = k if good.all() else int(np.argmin(good))
-        if n_ok:
-            self._resolved(self._offset + pos)
-            ok = block[:n_ok]
-            ts = np.ascontiguousarray(ok[:, 3:DATA_OFFSET]).view("<u4").reshape(n_ok)
-            out.append(DataFrames(did, ts.astype(np.uint32), ok[:, DATA_OFFSET:-1].copy()))
-            self.stats.frames += n_ok
-            self.stats.data_frames += n_ok
-            return n_ok * length
-        bad_address = address_bad is not None and bool(address_bad[0])
-        self._fail("address" if bad_address else "checksum", pos, length)
-        return 0
+        n_ok = 0
+        for i in range(k):
+            if not good[i]:
+                break
+            if validator is not None and not validator(buf, pos + i * length + DATA_OFFSET):
+                if i == 0:
+                    self._fail("address", pos, length)
+                    return 0
+                break
+            n_ok += 1
+        if not n_ok:
+            self._fail("checksum", pos, length)
+            return 0
+        self._resolved(self._offset + pos)
+        stamps = [_U32.unpack_from(buf, pos + i * length + 3)[0] for i in range(n_ok)]
+        out.append(DataFrames(did, stamps, block[:n_ok, DATA_OFFSET:-1]))
+        self.stats.frames += n_ok
+        self.stats.data_frames += n_ok
+        return n_ok * length
 
     def _make(self, chunk: bytes) -> Reply:
         return Reply(chunk[2], chunk[3:-1])

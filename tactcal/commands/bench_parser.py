@@ -1,0 +1,131 @@
+"""``tactcal bench parser``: how fast the sensor's hot path runs on this machine.
+
+A recorded-style byte stream of 16 x 16 frames (a pressed blob with noise,
+encoded exactly as the module sends it) is cut into reads of a few sizes and
+pushed through the driver's own read path (:meth:`AgniSensor.feed_bytes`:
+resynchronising parser, checks, word decoding, taxel map, baseline,
+statistics, frame objects). The contact features (paper Eq. 1) are timed on
+every decoded frame. Rates are given as multiples of the module's 1.9 kHz.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from tactcal.cli import bench_app
+from tactcal.errors import InputError
+from tactcal.profile import load_sensor
+from tactcal.tactile import FeatureExtractor
+
+SENSOR_RATE_HZ = 1900.0
+GOAL_MULTIPLE = 25.0
+err = Console(stderr=True, highlight=False)
+
+
+def make_stream(profile, n_frames: int, seed: int = 0) -> tuple[bytes, np.ndarray, np.ndarray]:  # noqa: ANN001, E501
+    """Bytes of ``n_frames`` data frames at 1.9 kHz, the images they carry, the unloaded image."""
+    from tactcal.drivers.agni import protocol as P
+    from tactcal.drivers.agni.emulator import StillPattern
+    from tactcal.drivers.agni.module16 import Module16Codec
+
+    codec = Module16Codec(profile)
+    pattern = StillPattern(profile, contact_mm=(3.0, -2.0), noise=3.0, seed=seed)
+    distinct = min(n_frames, 256)
+    images = np.stack([pattern.taxel_raw() for _ in range(distinct)])
+    frames = [P.data_frame(1, round(i * 1e6 / SENSOR_RATE_HZ),
+                           codec.encode(images[i % distinct])) for i in range(n_frames)]
+    return b"".join(frames), images, pattern.unloaded
+
+
+def _driver(profile):  # noqa: ANN001, ANN202
+    from tactcal.drivers.agni import protocol as P
+    from tactcal.drivers.agni.driver import AgniSensor
+    from tactcal.drivers.agni.module16 import DATA_LENGTH
+
+    drv = AgniSensor("loop://", profile.model_copy(update={"baseline_frames": 1}))
+    drv.attach(P.SensorDescription(1, 0x0200, DATA_LENGTH))
+    return drv
+
+
+def bench_parse(profile, stream: bytes, chunk: int, repeat: int = 3) -> dict:  # noqa: ANN001
+    """Best of ``repeat`` passes of the whole stream through the driver's read path."""
+    best = float("inf")
+    frames = 0
+    for _ in range(repeat):
+        drv = _driver(profile)
+        pieces = [stream[i:i + chunk] for i in range(0, len(stream), chunk)]
+        t0 = time.perf_counter()
+        for piece in pieces:
+            drv.feed_bytes(piece, t0)
+        best = min(best, time.perf_counter() - t0)
+        s = drv.stats()
+        frames = s["frames"] + 1  # the first frame became the baseline
+        if s["errors_total"] or s["dropped"]:
+            raise RuntimeError(f"benchmark stream decoded with errors: {s['errors']}")
+    return {"chunk_bytes": chunk, "frames": frames, "seconds": best, "fps": frames / best,
+            "multiple": frames / best / SENSOR_RATE_HZ}
+
+
+def bench_features(profile, images: np.ndarray, unloaded: np.ndarray, n: int,  # noqa: ANN001
+                   repeat: int = 3) -> dict:
+    extractor = FeatureExtractor(profile)
+    base = unloaded.astype(np.float32)
+    pressures = [np.maximum(img.astype(np.float32) - base, 0.0) for img in images]
+    found = sum(extractor(p).found for p in pressures)
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for i in range(n):
+            extractor(pressures[i % len(pressures)])
+        best = min(best, time.perf_counter() - t0)
+    return {"frames": n, "seconds": best, "fps": n / best, "multiple": n / best / SENSOR_RATE_HZ,
+            "contact_fraction": found / len(pressures)}
+
+
+@bench_app.command("parser")
+def bench_parser(
+    frames: int = typer.Option(20000, help="frames in the benchmark stream"),
+    chunk: list[int] = typer.Option([520, 1040, 4096, 65536], help="read sizes in bytes "
+                                    "(repeatable); a frame is 520 bytes"),
+    sensor: str = typer.Option("myrmex16", help="sensor profile"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object on stdout"),
+) -> None:
+    """Frames per second of the parser (+ decoding) and of the contact features."""
+    if frames < 100:
+        raise InputError("--frames must be at least 100")
+    if any(c < 1 for c in chunk):
+        raise InputError("--chunk must be >= 1 byte")
+    profile = load_sensor(sensor)
+    stream, images, unloaded = make_stream(profile, frames)
+    parse = [bench_parse(profile, stream, c) for c in chunk]
+    feats = bench_features(profile, images, unloaded, frames)
+    combined = []
+    for p in parse:
+        fps = 1.0 / (1.0 / p["fps"] + 1.0 / feats["fps"])
+        combined.append({"chunk_bytes": p["chunk_bytes"], "fps": fps,
+                         "multiple": fps / SENSOR_RATE_HZ})
+    worst = min(c["multiple"] for c in combined)
+    result = {"sensor_rate_hz": SENSOR_RATE_HZ, "goal_multiple": GOAL_MULTIPLE,
+              "parser": parse, "features": feats, "parser_and_features": combined,
+              "worst_multiple": worst, "meets_goal": worst >= GOAL_MULTIPLE}
+    table = Table(title=f"sensor hot path, {frames} frames of 16 x 16 "
+                  f"(x = multiple of {SENSOR_RATE_HZ:.0f} Hz)")
+    for col in ("stage", "read size", "frames/s", "x 1.9 kHz"):
+        table.add_column(col, justify="right" if col != "stage" else "left")
+    for p in parse:
+        table.add_row("parser + decode", f"{p['chunk_bytes']} B", f"{p['fps']:,.0f}",
+                      f"{p['multiple']:.1f}")
+    table.add_row("features (Eq. 1)", "-", f"{feats['fps']:,.0f}", f"{feats['multiple']:.1f}")
+    for c in combined:
+        table.add_row("both", f"{c['chunk_bytes']} B", f"{c['fps']:,.0f}", f"{c['multiple']:.1f}")
+    err.print(table)
+    verdict = "meets" if result["meets_goal"] else "misses"
+    err.print(f"worst case {worst:.1f} x: {verdict} the goal of {GOAL_MULTIPLE:.0f} x")
+    if json_out:
+        print(json.dumps(result, indent=2))
