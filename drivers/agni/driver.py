@@ -250,7 +250,8 @@ class AgniSensor:
         errors["device"] = self._device_errors
         return {
             "url": self.url,
-            "frames": self._frames,
+            "frames": self._frames,  # handed out (after the baseline)
+            "parsed_frames": ps.data_frames,  # every data frame that passed its checks
             "rate_hz": rate,
             "host_rate_hz": host_rate,
             "period_s": self.profile.period_s,
@@ -454,6 +455,7 @@ class AgniSensor:
             start = self._accumulate_baseline(raw)
             if self.baseline is None:
                 return
+            start = min(start, raw.shape[0] - 1)  # open() returns with a frame to hand out
             raw, ticks = raw[start:], ticks[start:]
         n = raw.shape[0]
         if n == 0:

@@ -65,7 +65,7 @@ def bench_parse(profile, stream: bytes, chunk: int, repeat: int = 3) -> dict:  #
             drv.feed_bytes(piece, t0)
         best = min(best, time.perf_counter() - t0)
         s = drv.stats()
-        frames = s["frames"] + 1  # the first frame became the baseline
+        frames = s["parsed_frames"]
         if s["errors_total"] or s["dropped"]:
             raise RuntimeError(f"benchmark stream decoded with errors: {s['errors']}")
     return {"chunk_bytes": chunk, "frames": frames, "seconds": best, "fps": frames / best,

@@ -1,0 +1,261 @@
+"""The serial driver against the emulated module over a real pseudo-terminal."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+from tactcal.drivers.agni.driver import AgniSensor, parse_serial_url, sensor_from_url
+from tactcal.drivers.agni.emulator import FaultPlan, StillPattern, start_emulated_sensor
+
+from tactcal.devices import TactileSensor
+from tactcal.errors import DeviceError, InputError, SafetyStop
+from tactcal.profile import load_sensor
+from tactcal.registry import DeviceContext, UrlError
+from tactcal.tactile import FeatureExtractor
+
+PROFILE = load_sensor("myrmex16").model_copy(
+    update={"period_s": 0.002, "baseline_frames": 20, "max_frame_age_s": 0.05})
+
+
+def _wait(cond, timeout: float = 3.0) -> bool:  # noqa: ANN001
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+@pytest.fixture
+def still():
+    return StillPattern(PROFILE, contact_mm=(6.0, -4.0), noise=0.0)
+
+
+@pytest.fixture
+def emu(still):
+    handle = start_emulated_sensor(still, period_s=0.01, profile=PROFILE)
+    yield handle
+    handle.stop()
+
+
+@pytest.fixture
+def sensor(emu):
+    drv = sensor_from_url(emu.url, DeviceContext(sensor_profile=PROFILE))
+    drv.open()
+    yield drv
+    drv.close()
+
+
+def _frames_after(sensor: AgniSensor, n: int) -> None:
+    target = sensor.stats()["frames"] + n
+    assert _wait(lambda: sensor.stats()["frames"] >= target), sensor.stats()
+
+
+# --------------------------------------------------------------------------- open, configure
+
+
+def test_open_configures_period_and_streams(emu, sensor, still):
+    assert isinstance(sensor, TactileSensor)
+    d = sensor.describe()
+    assert d["version"] == 1
+    assert d["sensors"] == [{"id": 1, "type_id": 0x0200, "data_length": 512}]
+    assert d["serial_number"] == "EMU-TM16-0001"
+    assert d["topology"] == {"rows": 1, "cols": 1, "cells": [[1]]}
+    assert emu.period_s == pytest.approx(PROFILE.period_s)  # the driver set the period
+    _frames_after(sensor, 30)
+    frame = sensor.latest()
+    assert frame.raw.dtype == np.uint16 and frame.raw.shape == (16, 16)
+    assert np.array_equal(frame.raw, still.image)  # exact, through the pty and back
+    assert frame.pressure.dtype == np.float32 and frame.pressure.min() >= 0.0
+    s = sensor.stats()
+    assert s["rate_hz"] == pytest.approx(1.0 / PROFILE.period_s, rel=1e-3)  # device clock
+    assert s["dropped"] == 0 and s["errors_total"] == 0
+    assert frame.device_time > 0 and frame.seq == s["frames"] - 1
+
+
+def test_baseline_is_recorded_unloaded_and_contact_seen_after():
+    pattern = StillPattern(PROFILE, contact_mm=(6.0, -4.0), noise=0.0, onset_s=0.3)
+    with start_emulated_sensor(pattern, 0.002, profile=PROFILE) as emu2:
+        with sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE)) as drv:
+            assert np.array_equal(drv.baseline, pattern.unloaded.astype(np.float32))
+            assert _wait(lambda: drv.latest().pressure.max() > 100)
+            frame = drv.latest()
+            expected = np.maximum(pattern.image.astype(np.float32) - pattern.unloaded, 0)
+            assert np.array_equal(frame.pressure, expected)
+            c = FeatureExtractor(PROFILE)(frame.pressure)
+            assert c.found
+            assert c.x == pytest.approx(0.006, abs=5e-4) and c.y == pytest.approx(-0.004, abs=5e-4)
+
+
+def test_permuted_taxel_map_round_trips_over_the_wire():
+    perm = np.random.default_rng(7).permutation(256).tolist()
+    profile = PROFILE.model_copy(update={"taxel_map": perm})
+    pattern = StillPattern(profile, contact_mm=(-10.0, 12.0), noise=0.0)
+    with start_emulated_sensor(pattern, 0.002, profile=profile) as emu2:
+        with sensor_from_url(emu2.url, DeviceContext(sensor_profile=profile)) as drv:
+            _frames_after(drv, 5)
+            assert np.array_equal(drv.latest().raw, pattern.image)
+
+
+def test_a_device_without_a_16x16_module_is_refused(still):
+    with start_emulated_sensor(still, 0.002, profile=PROFILE, data_length=120) as emu2:
+        drv = sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE))
+        with pytest.raises(DeviceError, match="no 16 x 16 module.*120 bytes"):
+            drv.open()
+
+
+def test_the_profile_type_id_is_checked(still):
+    profile = PROFILE.model_copy(update={"sensor_type_id": 0x1234})
+    with start_emulated_sensor(still, 0.002, profile=PROFILE, type_id=0x0200) as emu2:
+        drv = sensor_from_url(emu2.url, DeviceContext(sensor_profile=profile))
+        with pytest.raises(DeviceError, match="of type 0x1234.*type 0x0200"):
+            drv.open()
+    with start_emulated_sensor(still, 0.002, profile=profile) as emu3:  # reports 0x1234
+        with sensor_from_url(emu3.url, DeviceContext(sensor_profile=profile)) as drv:
+            assert drv.sensor.type_id == 0x1234
+
+
+def test_a_silent_port_gives_a_clear_error():
+    master, slave = os.openpty()  # nobody answers on the other side
+    try:
+        path = os.ttyname(slave)
+        drv = sensor_from_url(f"serial://{path}?timeout_s=0.05", DeviceContext(sensor_profile=PROFILE))
+        with pytest.raises(DeviceError, match="no configuration reply"):
+            drv.open()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_missing_port_and_bad_profile():
+    drv = sensor_from_url("serial:///dev/does-not-exist-tactcal", DeviceContext(sensor_profile=PROFILE))
+    with pytest.raises(DeviceError, match="cannot open the port"):
+        drv.open()
+    with pytest.raises(InputError, match="16 x 16"):
+        sensor_from_url("serial://loop://", DeviceContext(
+            sensor_profile=PROFILE.model_copy(update={"rows": 8, "cols": 8})))
+
+
+def test_loop_url_is_handed_to_pyserial():
+    # loop:// echoes our own commands: a clean "no configuration reply", not a crash
+    drv = sensor_from_url("serial://loop://?timeout_s=0.02", DeviceContext(sensor_profile=PROFILE))
+    with pytest.raises(DeviceError, match="no configuration reply"):
+        drv.open()
+
+
+def test_url_options():
+    assert parse_serial_url("serial:///dev/ttyACM0") == ("/dev/ttyACM0", {})
+    assert parse_serial_url("serial:///dev/ttyACM0?tick_s=0.001&address=ignore") == (
+        "/dev/ttyACM0", {"tick_s": "0.001", "address": "ignore"})
+    port, opts = parse_serial_url("serial://spy:///dev/ttyACM0?file=log.txt&tick_s=1e-6")
+    assert port == "spy:///dev/ttyACM0?file=log.txt" and opts == {"tick_s": "1e-6"}
+    for bad in ("serial://", "serial:///dev/x?colour=red", "sim://"):
+        with pytest.raises(UrlError):
+            parse_serial_url(bad)
+    ctx = DeviceContext(sensor_profile=PROFILE)
+    for bad in ("serial:///dev/x?tick_s=abc", "serial:///dev/x?tick_s=0", "serial:///dev/x?address=x"):
+        with pytest.raises(UrlError):
+            sensor_from_url(bad, ctx)
+    assert sensor_from_url("serial:///dev/x?tick_s=0.001", ctx).tick_s == 0.001
+
+
+# --------------------------------------------------------------------------- faults
+
+
+@pytest.mark.parametrize("kind, error", [("garbage", "garbage"), ("bitflip", "checksum"),
+                                         ("truncate", "truncated")])
+def test_resynchronises_after_each_fault_and_never_hands_out_a_bad_frame(emu, sensor, still,
+                                                                         kind, error):
+    q = sensor.frame_queue()
+    _frames_after(sensor, 5)
+    for _ in range(3):
+        emu.inject(kind, 30 if kind == "garbage" else None)
+        _frames_after(sensor, 5)
+    s = sensor.stats()
+    assert s["errors"][error] == 3
+    assert s["errors_total"] == 3
+    frames = []
+    while not q.empty():
+        frames.append(q.get_nowait())
+    assert len(frames) >= 15
+    assert all(np.array_equal(f.raw, still.image) for f in frames)  # nothing corrupted got out
+    seqs = [f.seq for f in frames]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    expected_drops = 0 if kind == "garbage" else 3  # a damaged frame is a missing frame
+    assert s["dropped"] == expected_drops
+
+
+def test_random_fault_stream_keeps_every_good_frame(still):
+    plan = FaultPlan(rate=0.05, seed=3)
+    with start_emulated_sensor(still, 0.002, plan, profile=PROFILE) as emu2:
+        with sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE)) as drv:
+            q = drv.frame_queue()
+            _frames_after(drv, 300)
+            s = drv.stats()
+            got = []
+            while not q.empty():
+                got.append(q.get_nowait())
+            assert all(np.array_equal(f.raw, still.image) for f in got)
+            assert s["errors_total"] > 0
+            sent_bad = emu2.faults_done["bitflip"] + emu2.faults_done["truncate"]
+            # every bit flip and truncation cost one frame, nothing else went missing
+            assert s["dropped"] <= sent_bad
+
+
+def test_drop_counting_from_device_timestamps(emu, sensor):
+    _frames_after(sensor, 5)
+    emu.inject("drop", 7)
+    _frames_after(sensor, 10)
+    assert sensor.stats()["dropped"] == 7
+
+
+def test_stale_frame_stops_safely_and_recovers(emu, sensor):
+    _frames_after(sensor, 5)
+    emu.inject("pause", 0.4)
+    with pytest.raises(SafetyStop, match="ms old"):
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            sensor.latest()
+            time.sleep(0.005)
+    with pytest.raises(SafetyStop):
+        sensor.check()
+    assert _wait(lambda: _fresh(sensor), 2.0)
+    assert sensor.stats()["dropped"] > 0  # the device clock ran on through the pause
+
+
+def _fresh(sensor: AgniSensor) -> bool:
+    try:
+        sensor.check()
+        return True
+    except SafetyStop:
+        return False
+
+
+def test_disconnect_is_a_clear_device_error(emu, sensor):
+    _frames_after(sensor, 5)
+    emu.inject("disconnect")
+    with pytest.raises(DeviceError, match="port lost|ms old"):
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            sensor.latest()
+            time.sleep(0.005)
+    assert _wait(lambda: sensor.stats()["lost"] is not None, 2.0)
+    with pytest.raises(DeviceError, match="port lost"):
+        sensor.latest()
+    sensor.close()  # closing a lost sensor is quiet
+
+
+def test_close_stops_the_stream_and_reopen_works(emu, still):
+    drv = sensor_from_url(emu.url, DeviceContext(sensor_profile=PROFILE))
+    drv.open()
+    _frames_after(drv, 3)
+    drv.close()
+    assert _wait(lambda: not emu.streaming)
+    drv2 = sensor_from_url(emu.url, DeviceContext(sensor_profile=PROFILE))
+    drv2.open()  # the emulator still streams nothing; the new driver sets it up again
+    _frames_after(drv2, 3)
+    assert np.array_equal(drv2.latest().raw, still.image)
+    drv2.close()

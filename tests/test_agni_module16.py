@@ -1,0 +1,73 @@
+"""The 16 x 16 module's words: channel nibble, 12-bit value, taxel map."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from tactcal.drivers.agni.module16 import DATA_LENGTH, Module16Codec
+
+from tactcal.profile import load_sensor
+
+PROFILE = load_sensor("myrmex16")
+
+
+def _permuted(seed: int):  # noqa: ANN202
+    perm = np.random.default_rng(seed).permutation(256).tolist()
+    return PROFILE.model_copy(update={"taxel_map": perm}), perm
+
+
+def test_wire_layout_identity_map():
+    img = np.arange(256, dtype=np.uint16).reshape(16, 16) * 16  # 0 .. 4080
+    data = Module16Codec(PROFILE).encode(img)
+    assert len(data) == DATA_LENGTH
+    words = struct.unpack("<256H", data)
+    for k in (0, 1, 15, 16, 17, 255):
+        assert words[k] >> 12 == k // 16  # channel-major scan: word k is channel k // 16
+        assert words[k] & 0x0FFF == img.flat[k]
+
+
+def test_taxel_map_sends_word_k_to_taxel_map_k():
+    profile, perm = _permuted(3)
+    codec = Module16Codec(profile)
+    img = np.random.default_rng(0).integers(0, 4096, (16, 16)).astype(np.uint16)
+    words = struct.unpack("<256H", codec.encode(img))
+    for k in range(256):
+        assert words[k] & 0x0FFF == img.flat[perm[k]]
+    # and the driver side puts each word back on its taxel
+    hand = struct.pack("<256H", *[((k // 16) << 12) | img.flat[perm[k]] for k in range(256)])
+    assert np.array_equal(codec.decode(np.frombuffer(hand, np.uint8)[None])[0], img)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000), permuted=st.booleans())
+def test_encode_decode_round_trip(seed, permuted):
+    profile = _permuted(seed)[0] if permuted else PROFILE
+    codec = Module16Codec(profile)
+    imgs = np.random.default_rng(seed).integers(0, 4096, (3, 16, 16)).astype(np.uint16)
+    payload = np.stack([np.frombuffer(codec.encode(i), np.uint8) for i in imgs])
+    assert np.array_equal(codec.decode(payload), imgs)
+    assert codec.addresses_ok(payload).all()
+    assert all(codec.address_ok_at(codec.encode(i), 0) for i in imgs)
+
+
+def test_address_check_catches_a_wrong_nibble():
+    codec = Module16Codec(PROFILE)
+    data = bytearray(codec.encode(np.full((16, 16), 100, np.uint16)))
+    data[2 * 40 + 1] ^= 0x10  # word 40's channel nibble
+    assert not codec.address_ok_at(bytes(data), 0)
+    assert not codec.addresses_ok(np.frombuffer(bytes(data), np.uint8)[None])[0]
+
+
+def test_values_are_clipped_to_12_bits():
+    codec = Module16Codec(PROFILE)
+    img = np.full((16, 16), 5000, dtype=np.int32)
+    assert codec.decode(np.frombuffer(codec.encode(img), np.uint8)[None]).max() == 4095
+
+
+def test_a_profile_of_another_size_is_refused():
+    with pytest.raises(ValueError, match="16 x 16"):
+        Module16Codec(PROFILE.model_copy(update={"rows": 8, "cols": 8}))
