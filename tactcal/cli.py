@@ -34,7 +34,9 @@ err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
 
 
 # each module adds its commands to app / bench_app / sim_app when imported
-COMMAND_MODULES = ["calibrate", "bench_accuracy", "bench_replay", "export_urdf"]
+COMMAND_MODULES = [
+    "calibrate", "bench_accuracy", "bench_replay", "bench_parser", "export_urdf", "sim_sensor",
+]
 
 
 def _register() -> None:
