@@ -1,0 +1,745 @@
+"""The FRI 1.x driver: this PC as the UDP server a KRC2lr talks to, one answer per packet.
+
+URL: ``fri://HOST:PORT?krc=ADDR[:PORT]&...`` binds HOST:PORT (default port
+49938) and serves only datagrams from the KRC at ADDR (and PORT if given).
+Options:
+
+``control=impedance`` (default) joint impedance (strategy 30): GRAVITY and POSITION modes;
+``control=position`` joint position control (strategy 10): POSITION only;
+``timeout=10`` seconds to wait for the first packet;
+``handshake_timeout=10`` seconds to wait for the KRC to enter / leave command mode;
+``late=0.9`` an answer later than this share of the cycle counts as late;
+``missed=N`` cycles without a packet that end the run (default: the profile's
+``fri_missed_cycles_stop``); ``finish=1`` asks the KRL program to close FRI on ``close()``.
+
+Rules it keeps (see docs/fri.md): every measurement is answered, mirroring
+``cmdJntPos + cmdJntPosFriOffset`` whenever the arm is not commanded (monitor
+mode, drives off); ``cmdFlags`` are chosen in monitor mode and never change in
+command mode; command mode is entered only through the handshake of
+:mod:`tactcal.drivers.fri.handshake` and only at the profile's quality; the first
+command in command mode is the KRC's own command (no jump); every command is
+bounded by :func:`tactcal.kinematics.bound_command`. A fault in command mode
+holds the arm at its measured position, returns the KRC to monitor mode and
+raises :class:`tactcal.errors.SafetyStop`.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from typing import Any
+
+import numpy as np
+
+from tactcal.devices import ControlMode, RobotState
+from tactcal.errors import DeviceError, InputError, SafetyStop
+from tactcal.kinematics import ArmModel, bound_command
+from tactcal.registry import DeviceContext, UrlError, split_url
+
+from . import handshake as hs
+from . import wire
+
+_RING = 4096  # samples kept for the latency / cycle statistics
+_RESYNC_STALE = 20  # this many "stale" packets in a row: the KRC restarted, follow it
+_HOLD_S = 0.1  # a safe stop holds this long before asking for monitor mode
+_SETTLE_S = 0.1  # and answers this long in monitor mode so the KRL program sees request 0
+_CONVERGE_TOL = 0.002  # rad: gravity -> position waits until the command is on the arm
+
+
+def _host_port(text: str, default_port: int | None, what: str) -> tuple[str, int | None]:
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = text, ""
+    if not host:
+        raise UrlError(f"FRI URL: {what} '{text}' has no host")
+    try:
+        socket.inet_aton(host)
+    except OSError:
+        try:
+            host = socket.gethostbyname(host)
+        except OSError:
+            raise UrlError(f"FRI URL: {what} host '{host}' is not an IPv4 address") from None
+    if not port:
+        return host, default_port
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise UrlError(f"FRI URL: {what} port '{port}' is not a port number")
+    return host, int(port)
+
+
+def _float(q: dict, key: str, default: float, lo: float, hi: float) -> float:
+    if key not in q:
+        return default
+    try:
+        v = float(q[key])
+    except ValueError:
+        raise UrlError(f"FRI URL: {key}={q[key]!r} is not a number") from None
+    if not lo <= v <= hi:
+        raise UrlError(f"FRI URL: {key}={v:g} must be in {lo:g}..{hi:g}")
+    return v
+
+
+class FriRobot:
+    """A KUKA LWR 4 / 4+ over FRI 1.x, implementing :class:`tactcal.devices.Robot`."""
+
+    n_joints = wire.N_JOINTS
+
+    def __init__(self, bind: tuple[str, int], krc: tuple[str, int | None], profile: Any,
+                 control: str = "impedance", timeout_s: float = 10.0,
+                 handshake_timeout_s: float = 10.0, late_share: float = 0.9,
+                 missed_cycles: int | None = None, finish: bool = False) -> None:
+        if control not in ("impedance", "position"):
+            raise UrlError(f"FRI URL: control={control!r}: expected impedance or position")
+        self.profile = profile
+        self.arm = ArmModel(profile)
+        if self.arm.n != wire.N_JOINTS:
+            raise InputError(f"robot profile '{profile.name}': FRI 1.x needs 7 joints, "
+                             f"it has {self.arm.n}")
+        self.limits = self.arm.limits
+        self.control = control
+        self.strategy = hs.STRATEGY_JNT_IMP if control == "impedance" else hs.STRATEGY_POSITION
+        self.timeout_s = timeout_s
+        self.handshake_timeout_s = handshake_timeout_s
+        self.late_share = late_share
+        self.missed_cycles = int(missed_cycles or profile.fri_missed_cycles_stop)
+        self.finish = finish
+        self.krc = krc
+        self.cycle_s = float(profile.fri_cycle_s)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(bind)
+        except OSError as exc:
+            self.sock.close()
+            raise DeviceError(f"FRI: cannot bind UDP {bind[0]}:{bind[1]} ({exc.strerror}); is "
+                              "another driver running, or is the address not this PC's?") from None
+        self.address: tuple[str, int] = self.sock.getsockname()
+        self._timeout_now: float | None = None
+        # receive side: one buffer (values are copied out on acceptance)
+        self._rx = wire.PacketBuffer(wire.MSR_DTYPE)
+        self._peer: tuple[str, int] | None = None
+        self._last_seq: int | None = None
+        self._stale_run = 0
+        # send side: one preallocated command packet and views into it
+        self._tx_bytes = bytearray(wire.CMD_SIZE)
+        cmd = np.ndarray((), wire.CMD_DTYPE, buffer=self._tx_bytes)
+        cmd["packetSize"] = wire.CMD_SIZE
+        cmd["datagramId"] = wire.CMD_DATAGRAM_ID
+        self._tx = cmd
+        self._tx_send_seq = cmd["sendSeqCount"]
+        self._tx_refl_seq = cmd["reflSeqCount"]
+        self._tx_flags = cmd["cmdFlags"]
+        self._tx_jnt = cmd["jntPos"]
+        self._tx_stiff = cmd["jntStiffness"]
+        self._tx_damp = cmd["jntDamping"]
+        self._tx_int = cmd["krl_int"]
+        self._tx_real = cmd["krl_real"]
+        self._tx_int[hs.VERSION_I] = hs.HANDSHAKE_VERSION
+        self._tx_int[hs.STRATEGY_I] = self.strategy
+        self._tx_int[hs.MIN_QUALITY_I] = profile.fri_min_quality_start
+        self._send_seq = 0
+        # what the arm is told
+        self._mode = ControlMode.MONITOR
+        self._in_cmd = False
+        self._leaving = False  # we asked for monitor mode ourselves
+        self._entry = False  # the next answer is the first in command mode
+        self._flags = 0
+        self._request = hs.REQ_MONITOR
+        self._q_out = np.zeros(self.n_joints)
+        self._dq_out = np.zeros(self.n_joints)
+        self._stiffness = 0.0
+        self._set_stiffness(float(profile.fri_stiffness_nm_rad), float(profile.fri_damping))
+        # the current measurement
+        self._state: RobotState | None = None
+        self._msr_seq = 0
+        self._fri_state = wire.STATE_OFF
+        self._quality = 0
+        self._krl = np.zeros(16, np.int64)
+        self._krc_stats = np.zeros(5)
+        self._cart = np.zeros(12)
+        self._power = 0
+        self._error = 0
+        self._control = 0
+        self._t_arrival = 0.0
+        self._pending = False
+        self._opened = False
+        self._closed = False
+        # statistics
+        self.counts = {"received": 0, "accepted": 0, "answers": 0, "late": 0, "skipped": 0,
+                       "unanswered": 0, "cut": 0}
+        self.dropped = dict.fromkeys(wire.DROP_REASONS, 0)
+        self._lat = np.zeros(_RING)
+        self._period = np.zeros(_RING)
+        self._n_lat = 0
+        self._n_period = 0
+        self._late_run = 0
+        self._skipped_since_answer = 0
+        self.last_stop = ""
+
+    # ------------------------------------------------------------------ Robot protocol
+
+    def open(self) -> RobotState:
+        """Wait for the KRC's first packet (monitor mode) and return it."""
+        if self._opened:
+            raise DeviceError("FRI: driver already open")
+        deadline = time.monotonic() + self.timeout_s
+        self._opened = True
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise DeviceError(
+                    f"FRI: no valid packet from the KRC at {self.krc[0]} on UDP "
+                    f"{self.address[0]}:{self.address[1]} within {self.timeout_s:g} s; check that "
+                    "tactcal_fri.src runs (friOpen), friSetup names this PC and port, and the "
+                    f"network/firewall (dropped so far: {self._drop_summary()})")
+            try:
+                st = self._receive(left)
+            except _LinkLost:
+                continue
+            break
+        ds = float(self._rx.rec["desiredMsrSampleTime"])
+        if 0.0009 <= ds <= 0.1001:
+            self.cycle_s = ds
+        self._q_out[:] = st.q_cmd
+        self._dq_out[:] = 0.0
+        return st
+
+    def read(self) -> RobotState:
+        """Block for the next measurement (answering the current one first if nobody did)."""
+        try:
+            if self._pending:
+                self.counts["unanswered"] += 1
+                self._answer(None)
+            st = self._next()
+            self._check(st)
+            return st
+        except KeyboardInterrupt:
+            self._interrupted()
+            raise
+
+    def command(self, q: np.ndarray) -> None:
+        """Answer the current measurement with ``q`` (POSITION mode) or the safe default."""
+        if not self._pending:
+            return  # one answer per measurement; a second one would confuse the KRC's statistics
+        try:
+            self._answer(q)
+            self._check_late()
+        except KeyboardInterrupt:
+            self._interrupted()
+            raise
+
+    def set_mode(self, mode: ControlMode) -> RobotState:
+        """Switch mode through the handshake, answering every cycle; returns the state after it."""
+        try:
+            return self._set_mode(mode)
+        except KeyboardInterrupt:
+            self._interrupted()
+            raise
+
+    def close(self) -> None:
+        """Leave command mode safely (hold, then monitor), optionally finish FRI, free the port."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._opened and self._in_cmd:
+                try:
+                    self._leave_command()
+                except (SafetyStop, DeviceError) as exc:
+                    self.last_stop = self.last_stop or str(exc)
+            if self._opened and self.finish and self._state is not None:
+                self._request = hs.REQ_FINISH
+                self._serve_for(0.1)
+        except (SafetyStop, DeviceError, _LinkLost):
+            pass
+        finally:
+            self.sock.close()
+
+    # ------------------------------------------------------------------ extras
+
+    def stats(self) -> dict:
+        """Link statistics: ours (packets, drops, answers, latency) and the KRC's last report."""
+        lat = self._lat[: min(self._n_lat, _RING)]
+        per = self._period[: min(self._n_period, _RING)]
+
+        def pct(a: np.ndarray, p: float) -> float:
+            return float(np.percentile(a, p)) if a.size else float("nan")
+
+        ks = self._krc_stats
+        return {
+            "url_bind": f"{self.address[0]}:{self.address[1]}",
+            "krc": f"{self.krc[0]}" + (f":{self.krc[1]}" if self.krc[1] else ""),
+            "packets": self.counts["accepted"],
+            "received": self.counts["received"],
+            "dropped": {k: v for k, v in self.dropped.items() if v},
+            "answers": self.counts["answers"],
+            "late_answers": self.counts["late"],
+            "skipped": self.counts["skipped"],
+            "unanswered": self.counts["unanswered"],
+            "commands_cut": self.counts["cut"],
+            "answer_latency_s": {"median": pct(lat, 50), "p99": pct(lat, 99),
+                                 "max": float(lat.max()) if lat.size else float("nan")},
+            "cycle_s": self.cycle_s,
+            "measured_cycle_s": pct(per, 50),
+            "cycle_jitter_s": float(per.std()) if per.size else float("nan"),
+            "state": wire.STATE_NAMES.get(self._fri_state, str(self._fri_state)),
+            "quality": self._quality,
+            "quality_name": wire.QUALITY_NAMES.get(self._quality, "?"),
+            "mode": self._mode.value,
+            "control": wire.CONTROL_NAMES.get(self._control, "?"),
+            "cmd_flags": self._flags,
+            "krl_state": hs.KRL_STATE_NAMES.get(int(self._krl[hs.KRL_STATE_I]), "?"),
+            "krl_version": int(self._krl[hs.VERSION_I]),
+            "power_on": self._power != 0,
+            "error": self._error,
+            "krc_answer_rate": float(ks[0]),
+            "krc_latency_s": float(ks[1]),
+            "krc_jitter_s": float(ks[2]),
+            "krc_miss_rate": float(ks[3]),
+            "krc_miss_counter": int(ks[4]),
+            "krc_flange_pose": np.vstack([self._cart.reshape(3, 4), [0, 0, 0, 1]]).tolist(),
+            "last_stop": self.last_stop,
+        }
+
+    def _drop_summary(self) -> str:
+        parts = [f"{n} {k}" for k, n in self.dropped.items() if n]
+        return ", ".join(parts) if parts else "none"
+
+    # ------------------------------------------------------------------ receiving
+
+    def _settimeout(self, t: float) -> None:
+        if t != self._timeout_now:
+            self.sock.settimeout(t)
+            self._timeout_now = t
+
+    def _receive(self, timeout: float) -> RobotState:
+        """The newest valid measurement within ``timeout`` s; raises _LinkLost."""
+        rx = self._rx
+        deadline = time.monotonic() + timeout
+        self._settimeout(timeout)
+        while True:
+            try:
+                n, addr = self.sock.recvfrom_into(rx.data)
+            except TimeoutError:
+                raise _LinkLost from None
+            except OSError as exc:
+                raise DeviceError(f"FRI: UDP receive failed ({exc.strerror})") from None
+            t = time.monotonic()
+            self.counts["received"] += 1
+            if self._valid(n, addr):
+                break
+            left = deadline - t
+            if left <= 0:
+                raise _LinkLost
+            self._settimeout(left)
+        st = self._accept(addr, t)
+        # drain: if the caller was slow, answer only the newest packet
+        while select.select([self.sock], [], [], 0)[0]:
+            n, addr = self.sock.recvfrom_into(rx.data)
+            t = time.monotonic()
+            self.counts["received"] += 1
+            if self._valid(n, addr):
+                self.counts["skipped"] += 1
+                self._skipped_since_answer += 1
+                self._late_run += 1
+                st = self._accept(addr, t)
+        return st
+
+    def _valid(self, n: int, addr: tuple) -> bool:
+        reason = wire.classify_msr(self._rx.data, n)
+        if reason is None and (addr[0] != self.krc[0]
+                               or (self.krc[1] is not None and addr[1] != self.krc[1])):
+            reason = wire.DROP_SOURCE
+        if reason is None and self._last_seq is not None:
+            seq = int(self._rx.rec["sendSeqCount"])
+            if seq == self._last_seq:
+                reason = wire.DROP_DUPLICATE
+            elif not wire.seq_newer(seq, self._last_seq):
+                self._stale_run += 1
+                if self._stale_run < _RESYNC_STALE:
+                    reason = wire.DROP_STALE
+        if reason is not None:
+            self.dropped[reason] += 1
+            return False
+        self._stale_run = 0
+        return True
+
+    def _accept(self, addr: tuple, t: float) -> RobotState:
+        r = self._rx.rec
+        self._peer = addr
+        if self._state is not None:
+            self._period[self._n_period % _RING] = t - self._t_arrival
+            self._n_period += 1
+        self._t_arrival = t
+        self._pending = True
+        self.counts["accepted"] += 1
+        seq = int(r["sendSeqCount"])
+        self._last_seq = self._msr_seq = seq
+        self._fri_state = int(r["state"])
+        self._quality = int(r["quality"])
+        self._power = int(r["power"])
+        self._error = int(r["error"])
+        self._control = int(r["control"])
+        self._krl[:] = r["krl_int"]
+        ks = self._krc_stats
+        ks[0], ks[1], ks[2], ks[3], ks[4] = (r["answerRate"], r["latency"], r["jitter"],
+                                             r["missRate"], r["missCounter"])
+        self._cart[:] = r["msrCartPos"]
+        q = r["msrJntPos"].astype(float)
+        q_cmd = r["cmdJntPos"].astype(float) + r["cmdJntPosFriOffset"]
+        commanded = self._in_cmd and self._fri_state == wire.STATE_CMD
+        st = RobotState(
+            host_time=t, robot_time=float(r["timestamp"]), q=q, q_cmd=q_cmd,
+            mode=self._mode if commanded else ControlMode.MONITOR, quality=self._quality,
+            power_on=self._power != 0,
+            error=f"drive error {self._error}" if self._error else "",
+            extra={"seq": seq, "fri_state": self._fri_state,
+                   "krl_state": int(self._krl[hs.KRL_STATE_I]),
+                   "answer_rate": float(ks[0]), "latency_s": float(ks[1]),
+                   "jitter_s": float(ks[2]), "miss_rate": float(ks[3]),
+                   "miss_counter": int(ks[4])},
+        )
+        self._state = st
+        return st
+
+    def _next(self) -> RobotState:
+        try:
+            return self._receive(self.missed_cycles * self.cycle_s)
+        except _LinkLost:
+            pass
+        ms = self.missed_cycles * self.cycle_s * 1000
+        if self._in_cmd:
+            self._in_cmd = False
+            self._mode = ControlMode.MONITOR
+            self.last_stop = (f"no packet from the KRC for {self.missed_cycles} cycles "
+                              f"({ms:.0f} ms): the link is lost and the KRC stops the arm "
+                              "on its own; check the network and the KRC, then start again")
+            raise SafetyStop(self.last_stop)
+        raise DeviceError(f"FRI: no packet from the KRC for {self.missed_cycles} cycles "
+                          f"({ms:.0f} ms); check the network and that tactcal_fri.src still runs")
+
+    # ------------------------------------------------------------------ answering
+
+    def _set_stiffness(self, stiffness: float, damping: float) -> None:
+        self._stiffness = stiffness
+        self._tx_stiff[:] = stiffness
+        self._tx_damp[:] = damping
+        self._tx_real[hs.STIFFNESS_SLICE] = stiffness
+        self._tx_real[hs.DAMPING_SLICE] = damping
+
+    def _answer(self, q: np.ndarray | None) -> None:
+        """Send the answer to the current measurement.
+
+        ``q`` is used only when the arm is commanded in POSITION mode; in
+        GRAVITY mode the command follows the measured joints (bounded); in
+        every other case (monitor mode, drives off, leaving) it mirrors the
+        KRC. ``None`` in POSITION mode holds the last command.
+        """
+        st = self._state
+        commanded = self._in_cmd and self._fri_state == wire.STATE_CMD and self._power != 0
+        if not commanded:
+            self._q_out[:] = st.q_cmd
+            self._dq_out[:] = 0.0
+        else:
+            if self._entry:
+                target = self._q_out  # the first command is the KRC's own: no jump, ever
+                self._entry = False
+            elif self._mode == ControlMode.GRAVITY:
+                target = self._approach(st.q)
+            elif q is None:
+                target = self._q_out  # hold the last command
+            elif self._leaving:
+                target = self._approach(np.asarray(q, float))  # a safe hold: no overshoot
+            else:
+                target = np.asarray(q, float)
+                if target.shape != (self.n_joints,) or not np.isfinite(target).all():
+                    target = self._q_out  # a malformed command is not sent: hold
+                    self.counts["cut"] += 1
+            q_next, dq, cut = bound_command(target, self._q_out, self._dq_out, self.cycle_s,
+                                            self.limits)
+            self._q_out[:] = q_next
+            self._dq_out[:] = dq
+            if cut and self._mode == ControlMode.POSITION:
+                self.counts["cut"] += 1
+        self._send()
+
+    def _approach(self, goal: np.ndarray) -> np.ndarray:
+        """The next set-point towards ``goal`` that can still stop there (no overshoot).
+
+        Each joint's speed is capped by what the acceleration limit can brake
+        within the remaining distance; bound_command then applies all limits.
+        """
+        e = goal - self._q_out
+        lim = self.limits
+        v = np.sign(e) * np.minimum(np.sqrt(2.0 * lim.a_max * np.abs(e)), lim.v_max)
+        step = v * self.cycle_s
+        return self._q_out + np.where(np.abs(step) > np.abs(e), e, step)
+
+    def _send(self) -> None:
+        self._send_seq = (self._send_seq + 1) % wire.SEQ_MOD
+        self._tx_send_seq[()] = self._send_seq
+        self._tx_refl_seq[()] = self._msr_seq
+        self._tx_flags[()] = self._flags
+        self._tx_int[hs.REQUEST_I] = self._request
+        self._tx_jnt[:] = self._q_out
+        try:
+            self.sock.sendto(self._tx_bytes, self._peer)
+        except OSError as exc:
+            raise DeviceError(f"FRI: UDP send to {self._peer} failed ({exc.strerror})") from None
+        t = time.monotonic()
+        self._pending = False
+        self.counts["answers"] += 1
+        lat = t - self._t_arrival
+        self._lat[self._n_lat % _RING] = lat
+        self._n_lat += 1
+        # a run of late answers or skipped packets (counted in _receive) ends a commanded phase;
+        # only an on-time answer with nothing skipped before it ends the run
+        if lat > self.late_share * self.cycle_s:
+            self.counts["late"] += 1
+            self._late_run += 1
+        elif not self._skipped_since_answer:
+            self._late_run = 0
+        self._skipped_since_answer = 0
+
+    def _check_late(self) -> None:
+        if self._in_cmd and self._late_run >= self.missed_cycles:
+            self._fault(f"{self._late_run} answers in a row were late or skipped on this PC "
+                        f"(cycle {self.cycle_s * 1000:g} ms): the control tick is too slow; use a "
+                        "longer FRI cycle (friOpen) or a quieter machine, then start again")
+
+    def _serve_for(self, seconds: float, q: np.ndarray | None = None) -> RobotState:
+        """Answer every packet for ``seconds`` (holding / mirroring)."""
+        end = time.monotonic() + seconds
+        st = self._state
+        while time.monotonic() < end:
+            if self._pending:
+                self._answer(q)
+            st = self._next()
+        if self._pending:
+            self._answer(q)
+        return st
+
+    # ------------------------------------------------------------------ faults and safe stops
+
+    def _check(self, st: RobotState) -> None:
+        """Faults that end a commanded phase: raise SafetyStop after a safe hold."""
+        if not self._in_cmd:
+            return
+        ks = self._krc_stats
+        link = (f"quality {wire.QUALITY_NAMES.get(self._quality)}, answer rate {ks[0]:.2f}, "
+                f"miss counter {int(ks[4])}")
+        if self._error:
+            self._fault(f"the KRC reports drive error {self._error}; the arm was stopped; read "
+                        "the message on the KUKA pendant, acknowledge it, then start again")
+        if self._power == 0:
+            self._fault("the drives were switched off; the arm is held by its brakes; switch the "
+                        "drives on and start again")
+        if self._fri_state != wire.STATE_CMD and not self._leaving:
+            self._fault(f"the KRC left command mode on its own ({link}); the arm was stopped; "
+                        "check the network and the load on this PC, then start again")
+        if self._quality < self.profile.fri_min_quality_run:
+            self._fault(f"the FRI link quality fell below "
+                        f"{wire.QUALITY_NAMES[self.profile.fri_min_quality_run]} ({link}); the arm "
+                        "is held; check the network and the load on this PC, then start again")
+        if self._mode == ControlMode.POSITION:
+            err = np.abs(st.q_cmd - st.q)
+            if err.max() > self.profile.max_tracking_error_rad:
+                j = int(err.argmax())
+                self._fault(f"joint {j + 1} is {err[j]:.3f} rad from its command (limit "
+                            f"{self.profile.max_tracking_error_rad:g}): a collision or an "
+                            "obstruction; the arm is held where it is; clear it, then start again")
+
+    def _fault(self, message: str) -> None:
+        self.last_stop = message
+        self._safe_hold()
+        raise SafetyStop(message)
+
+    def _interrupted(self) -> None:
+        self.last_stop = "interrupted (Ctrl-C): the arm was held and returned to monitor mode"
+        try:
+            self._safe_hold()
+        except (SafetyStop, DeviceError):
+            pass
+
+    def _safe_hold(self) -> None:
+        """Hold at the last measured position (bounded, no jump), then back to monitor mode."""
+        if not self._in_cmd or self._state is None:
+            self._in_cmd = False
+            self._mode = ControlMode.MONITOR
+            return
+        hold = self._state.q.copy()
+        if self._mode == ControlMode.GRAVITY:  # stiffen (values only: flags stay) to stop the hand
+            self._set_stiffness(float(self.profile.fri_stiffness_nm_rad),
+                                float(self.profile.fri_damping))
+        self._mode = ControlMode.POSITION
+        self._leaving = True
+        try:
+            if self._fri_state == wire.STATE_CMD and self._power:
+                self._serve_for(_HOLD_S, hold)
+            self._request = hs.REQ_MONITOR
+            end = time.monotonic() + self.handshake_timeout_s
+            while self._fri_state == wire.STATE_CMD and time.monotonic() < end:
+                if self._pending:
+                    self._answer(hold)
+                self._next()
+            self._in_cmd = False
+            self._mode = ControlMode.MONITOR
+            self._serve_for(_SETTLE_S)
+        except (_LinkLost, DeviceError, SafetyStop, OSError):
+            pass
+        finally:
+            self._in_cmd = False
+            self._leaving = False
+            self._mode = ControlMode.MONITOR
+            self._request = hs.REQ_MONITOR
+
+    # ------------------------------------------------------------------ the handshake
+
+    def _set_mode(self, mode: ControlMode) -> RobotState:
+        if self._state is None:
+            raise DeviceError("FRI: set_mode before open()")
+        if mode == ControlMode.GRAVITY and self.control == "position":
+            raise InputError("gravity compensation needs joint impedance: use control=impedance "
+                             "in the fri:// URL")
+        if mode == ControlMode.MONITOR:
+            if self._in_cmd:
+                self._leave_command()
+            return self._state
+        if self._in_cmd:
+            return self._switch_in_command(mode)
+        return self._enter_command(mode)
+
+    def _wait(self, done: Any, what: str, timeout: float | None = None) -> RobotState:
+        """Answer every packet until ``done(state)``; DeviceError after the handshake timeout."""
+        end = time.monotonic() + (timeout or self.handshake_timeout_s)
+        st = self._state
+        while not done(st):
+            if time.monotonic() > end:
+                raise DeviceError(f"FRI: {what} (waited {timeout or self.handshake_timeout_s:g} s; "
+                                  f"KRL state {hs.KRL_STATE_NAMES.get(int(self._krl[0]), '?')}, "
+                                  f"quality {wire.QUALITY_NAMES.get(self._quality)})")
+            if self._pending:
+                self._answer(None)
+            st = self._next()
+            self._check(st)
+        return st
+
+    def _enter_command(self, mode: ControlMode) -> RobotState:
+        st = self._state
+        ver = int(self._krl[hs.VERSION_I])
+        if ver != hs.HANDSHAKE_VERSION:
+            raise DeviceError(
+                f"FRI: the KRL program speaks handshake version {ver}, this driver "
+                f"{hs.HANDSHAKE_VERSION}; run tactcal_fri.src from this tactcal version on the KRC")
+        if self._error:
+            raise DeviceError(f"FRI: the KRC reports drive error {self._error}; acknowledge it on "
+                              "the pendant first")
+        if not self._power:
+            raise DeviceError("FRI: the drives are off; switch them on (enabling switch in T1/T2, "
+                              "drives on in AUT) first")
+        # flags are chosen here, in monitor mode, once for the whole command phase
+        if self.strategy == hs.STRATEGY_JNT_IMP:
+            self._flags = wire.FLAG_JNTPOS | wire.FLAG_JNTSTIFF | wire.FLAG_JNTDAMP
+        else:
+            self._flags = wire.FLAG_JNTPOS
+        k = 0.0 if mode == ControlMode.GRAVITY else float(self.profile.fri_stiffness_nm_rad)
+        self._set_stiffness(k, float(self.profile.fri_damping))
+        q_min = self.profile.fri_min_quality_start
+        self._wait(lambda s: (self._quality >= q_min
+                              and int(self._krl[hs.KRL_STATE_I]) == hs.KRL_READY),
+                   f"the link did not reach quality {wire.QUALITY_NAMES[q_min]} with the KRL "
+                   "program ready")
+        self._request = hs.REQ_COMMAND
+
+        def entered(_s: RobotState) -> bool:
+            if int(self._krl[hs.KRL_STATE_I]) == hs.KRL_REFUSED:
+                why = hs.REFUSED_NAMES.get(int(self._krl[hs.REFUSED_I]), "?")
+                self._request = hs.REQ_MONITOR
+                raise DeviceError(f"FRI: the KRL program refused command mode ({why})")
+            return (self._fri_state == wire.STATE_CMD
+                    and int(self._krl[hs.ACK_I]) == hs.REQ_COMMAND)
+
+        try:
+            st = self._wait(entered, "the KRC did not enter command mode")
+        except DeviceError:
+            self._request = hs.REQ_MONITOR
+            self._serve_for(_SETTLE_S)
+            raise
+        # the first command is the KRC's own: no jump
+        self._q_out[:] = st.q_cmd
+        self._dq_out[:] = 0.0
+        self._entry = True
+        self._in_cmd = True
+        self._mode = mode
+        st.mode = mode
+        return st
+
+    def _switch_in_command(self, mode: ControlMode) -> RobotState:
+        """GRAVITY <-> POSITION inside command mode: same flags, other stiffness."""
+        if mode == self._mode:
+            return self._state
+        if mode == ControlMode.GRAVITY:
+            self._set_stiffness(0.0, float(self.profile.fri_damping))
+            self._mode = mode
+            self._state.mode = mode
+            return self._state
+        # to POSITION: let the (bounded) command catch up with the hand-guided arm first
+        self._wait(lambda s: float(np.abs(self._q_out - s.q).max()) < _CONVERGE_TOL,
+                   "the arm did not settle for position control", timeout=2.0)
+        self._set_stiffness(float(self.profile.fri_stiffness_nm_rad),
+                            float(self.profile.fri_damping))
+        self._mode = mode
+        self._state.mode = mode
+        return self._state
+
+    def _leave_command(self) -> None:
+        """Hold the last command, ask for monitor mode, wait for it, then mirror."""
+        self._leaving = True
+        try:
+            self._request = hs.REQ_MONITOR
+            self._wait(lambda s: (self._fri_state != wire.STATE_CMD
+                                  and int(self._krl[hs.ACK_I]) == hs.REQ_MONITOR),
+                       "the KRC did not return to monitor mode")
+        finally:
+            self._leaving = False
+            self._in_cmd = False
+            self._mode = ControlMode.MONITOR
+
+
+class _LinkLost(Exception):
+    """No valid packet within the time allowed (internal)."""
+
+
+def robot_from_url(url: str, ctx: DeviceContext) -> FriRobot:
+    """``fri://HOST:PORT?krc=ADDR[:PORT]&...`` -> a bound, not yet opened :class:`FriRobot`."""
+    scheme, rest, q = split_url(url)
+    if scheme != "fri":
+        raise UrlError(f"FRI URL '{url}': scheme must be fri://")
+    profile = ctx.robot_profile
+    if profile is None:
+        from tactcal.profile import load_robot
+
+        profile = load_robot("lwr4plus")
+    bind = _host_port(rest or "0.0.0.0", wire.DEFAULT_PORT, "bind address")
+    if "krc" not in q or not q["krc"]:
+        raise UrlError(f"FRI URL '{url}': krc=ADDR is required (the KRC's IP address), e.g. "
+                       "fri://0.0.0.0:49938?krc=192.168.0.20")
+    krc = _host_port(q["krc"], None, "krc")
+    unknown = set(q) - {"krc", "control", "timeout", "handshake_timeout", "late", "missed",
+                        "finish"}
+    if unknown:
+        raise UrlError(f"FRI URL '{url}': unknown option(s) {', '.join(sorted(unknown))}")
+    missed = q.get("missed")
+    if missed is not None and (not missed.isdigit() or int(missed) < 1):
+        raise UrlError(f"FRI URL: missed={missed!r} must be a whole number of cycles >= 1")
+    finish = q.get("finish", "0")
+    if finish not in ("0", "1", "true", "false"):
+        raise UrlError(f"FRI URL: finish={finish!r} must be 0 or 1")
+    return FriRobot(
+        (bind[0], int(bind[1])), krc, profile,
+        control=q.get("control", "impedance"),
+        timeout_s=_float(q, "timeout", 10.0, 0.01, 3600.0),
+        handshake_timeout_s=_float(q, "handshake_timeout", 10.0, 0.1, 600.0),
+        late_share=_float(q, "late", 0.9, 0.05, 5.0),
+        missed_cycles=int(missed) if missed else None,
+        finish=finish in ("1", "true"),
+    )

@@ -1,0 +1,91 @@
+"""The tactcal handshake on the FRI KRL variables (protocol version 1).
+
+FRI 1.x has no handshake of its own: the remote asks, through the KRL
+variables carried in every packet, and the KRL program ``tactcal_fri.src``
+(shipped in ``krl/``) calls ``friStart`` / ``friStop`` / ``friClose``. The
+same table is in ``krl/README.md``, in the KRL files and in ``docs/fri.md``.
+KRL arrays are 1-based; the ``*_I`` constants below are 0-based Python
+indexes into ``krl_int`` / ``krl_real``.
+
+Remote -> KRC (``$FRI_FRM_*``, in every command packet):
+
+=====================  ==========================================================
+``$FRI_FRM_INT[1]``    request: 0 monitor (stay in / return to monitor mode),
+                       1 command mode, 9 finish (friStop, friClose, end program)
+``$FRI_FRM_INT[2]``    strategy for command mode: 10 joint position, 30 joint impedance
+``$FRI_FRM_INT[3]``    lowest quality to start at: 2 OK or 3 PERFECT (default 3)
+``$FRI_FRM_INT[16]``   handshake version the remote speaks (1)
+``$FRI_FRM_REA[1..7]`` joint stiffness for ``$STIFFNESS.AXISSTIFFNESS``, Nm/rad,
+                       in joint order A1 A2 E1 A3 A4 A5 A6
+``$FRI_FRM_REA[8..14]`` joint damping for ``$STIFFNESS.AXISDAMPING``, normalised 0..1
+=====================  ==========================================================
+
+KRC -> remote (``$FRI_TO_*``, in every measurement packet):
+
+=====================  ==========================================================
+``$FRI_TO_INT[1]``     KRL program state, see ``KRL_*`` below
+``$FRI_TO_INT[2]``     acknowledged request: 0 after friStop, 1 after friStart
+                       (and ``$FriState == #CMD``), 9 while finishing
+``$FRI_TO_INT[3]``     strategy in effect (``$STIFFNESS.STRATEGY``)
+``$FRI_TO_INT[4]``     refusal code of the last request, see ``REFUSED_*``
+``$FRI_TO_INT[16]``    handshake version of the KRL program (1)
+=====================  ==========================================================
+
+A start is taken only on a request that differs from the acknowledgement,
+and after a fall-back (the KRC left command mode on its own) the program
+waits for the request to go back to 0 first: a stale request can never
+restart command mode by itself.
+"""
+
+from __future__ import annotations
+
+HANDSHAKE_VERSION = 1
+
+# 0-based indexes into krl_int (the KRL index is one more)
+REQUEST_I = 0  # $FRI_FRM_INT[1]
+STRATEGY_I = 1  # $FRI_FRM_INT[2]
+MIN_QUALITY_I = 2  # $FRI_FRM_INT[3]
+VERSION_I = 15  # $FRI_FRM_INT[16] and $FRI_TO_INT[16]
+KRL_STATE_I = 0  # $FRI_TO_INT[1]
+ACK_I = 1  # $FRI_TO_INT[2]
+STRATEGY_ACT_I = 2  # $FRI_TO_INT[3]
+REFUSED_I = 3  # $FRI_TO_INT[4]
+
+# 0-based slices into krl_real ($FRI_FRM_REA[1..7], [8..14])
+STIFFNESS_SLICE = slice(0, 7)
+DAMPING_SLICE = slice(7, 14)
+
+# requests ($FRI_FRM_INT[1])
+REQ_MONITOR = 0
+REQ_COMMAND = 1
+REQ_FINISH = 9
+
+# strategies ($STIFFNESS.STRATEGY values of the KRC)
+STRATEGY_POSITION = 10
+STRATEGY_JNT_IMP = 30
+STRATEGIES = (STRATEGY_POSITION, STRATEGY_JNT_IMP)
+
+# KRL program states ($FRI_TO_INT[1])
+KRL_INIT = 0  # program started, FRI being opened
+KRL_WAIT_QUALITY = 1  # monitor mode, waiting for the quality to start at
+KRL_READY = 2  # monitor mode, waiting for a request
+KRL_STARTING = 3  # friStart called, waiting for $FriState == #CMD
+KRL_COMMAND = 4  # command mode
+KRL_STOPPING = 5  # friStop called, waiting for $FriState == #MON
+KRL_FELL_BACK = 6  # the KRC left command mode on its own; waiting for request 0
+KRL_REFUSED = 7  # the last request was refused ($FRI_TO_INT[4] says why); waiting for 0
+KRL_FINISHED = 8  # friClose follows; no more packets
+KRL_STATE_NAMES = {
+    KRL_INIT: "init", KRL_WAIT_QUALITY: "waiting for quality", KRL_READY: "ready",
+    KRL_STARTING: "starting", KRL_COMMAND: "command", KRL_STOPPING: "stopping",
+    KRL_FELL_BACK: "fell back", KRL_REFUSED: "refused", KRL_FINISHED: "finished",
+}
+
+# refusal codes ($FRI_TO_INT[4])
+REFUSED_NONE = 0
+REFUSED_STRATEGY = 1  # strategy not 10 or 30
+REFUSED_VERSION = 2  # the remote speaks another handshake version
+REFUSED_DRIVES = 3  # drives off or in error
+REFUSED_NAMES = {REFUSED_NONE: "", REFUSED_STRATEGY: "unknown strategy",
+                 REFUSED_VERSION: "handshake version mismatch",
+                 REFUSED_DRIVES: "drives off or in error"}

@@ -1,0 +1,678 @@
+"""An emulated KRC: a real FRI 1.x UDP peer on this machine, over the simulated world.
+
+It plays the KRC's part as the driver sees it on the wire: it is the FRI
+*client*, sending one 916-byte measurement per cycle (1-100 ms) to the
+remote and reading 376-byte commands back. Inside it models
+
+* the FRI layer: monitor/command state, link quality and the statistics of
+  the last 100 packets computed from the answers' timing, fall-back to
+  monitor mode (arm stopped) on bad timing, and the checks a KRC makes on
+  commands ("FRI interpolation error", "excessive commanded joint speed",
+  "cmdFlags changed during cmd mode");
+* the KRL program ``krl/tactcal_fri.src``: the handshake of
+  :mod:`tactcal.drivers.fri.handshake`, stepped at the KRL interpreter's
+  12 ms pace;
+* faults to inject: drop, delay, duplicate, reorder and corrupt packets,
+  lose answers, cap the quality, power loss, drive errors, a pause in
+  sending, a forced fall-back.
+
+It sends only what a KRC would send: measured and commanded joints,
+kinematic terms of the arm model at the measured joints, never the
+simulator's hidden truth. Start it with :func:`start_emulated_krc`.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import select
+import socket
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from tactcal.devices import ControlMode
+from tactcal.errors import InputError
+
+from . import handshake as hs
+from . import wire
+
+WINDOW = 100  # packets the statistics and the quality are computed over
+KRL_TICK_S = 0.012  # the KRL interpreter's pace
+ENTRY_TOLERANCE_RAD = 1e-4  # first command vs the KRC's command (float32 rounding is ~1e-6)
+MIRROR_TOLERANCE_RAD = 1e-4
+
+# robot.error codes this emulator raises (a KRC shows them as messages on the pendant)
+ERR_INTERPOLATION = 1
+ERR_JOINT_SPEED = 2
+ERR_FLAGS_CHANGED = 3
+ERR_DRIVE = 4
+ERROR_TEXT = {
+    ERR_INTERPOLATION: "FRI interpolation error",
+    ERR_JOINT_SPEED: "excessive commanded joint speed",
+    ERR_FLAGS_CHANGED: "cmdFlags changed during cmd mode",
+    ERR_DRIVE: "drive error",
+}
+
+
+QUALITY_MISSES = (1, 5, 20)  # most misses in the window for PERFECT, OK, BAD
+
+
+def quality_from_misses(misses: int, limits: tuple[int, int, int] = QUALITY_MISSES) -> int:
+    """Link quality from the misses among the last 100 packets (the emulator's model).
+
+    A packet counts as missed when no answer to it arrived before the next
+    packet was due; slots of the window not yet filled count as missed, so a
+    remote has to answer on time for about 100 cycles before the quality
+    reaches PERFECT.
+    """
+    if misses <= limits[0]:
+        return wire.QUALITY_PERFECT
+    if misses <= limits[1]:
+        return wire.QUALITY_OK
+    if misses <= limits[2]:
+        return wire.QUALITY_BAD
+    return wire.QUALITY_UNACCEPTABLE
+
+
+@dataclasses.dataclass
+class KrcFaults:
+    """Random faults on the wire, each a probability per packet (seeded)."""
+
+    drop: float = 0.0  # a measurement is not sent
+    delay: float = 0.0  # a measurement is sent late, by delay_cycles of a cycle
+    delay_cycles: float = 0.6
+    duplicate: float = 0.0  # a measurement is sent twice
+    reorder: float = 0.0  # a measurement is held back and sent after the next one
+    corrupt: float = 0.0  # a damaged datagram is sent instead (size, id, header, garbage)
+    answer_drop: float = 0.0  # an answer of the remote is lost on the way
+    seed: int = 0
+
+    @classmethod
+    def parse(cls, specs: list[str] | None) -> KrcFaults:
+        """``["drop=0.01", "delay=0.02"]`` -> KrcFaults; raises InputError on a bad spec."""
+        out = cls()
+        names = {f.name for f in dataclasses.fields(cls)}
+        for spec in specs or []:
+            key, _, value = spec.partition("=")
+            key = key.strip()
+            if key not in names or not value:
+                raise InputError(f"fault '{spec}': expected NAME=VALUE with NAME one of "
+                                 f"{', '.join(sorted(names))}")
+            try:
+                num = int(value) if key == "seed" else float(value)
+            except ValueError:
+                raise InputError(f"fault '{spec}': '{value}' is not a number") from None
+            if key not in ("seed", "delay_cycles") and not 0.0 <= num <= 1.0:
+                raise InputError(f"fault '{spec}': a probability must be in 0..1")
+            setattr(out, key, num)
+        return out
+
+
+class EmulatedKrc:
+    """The KRC on its own thread. Use :func:`start_emulated_krc`."""
+
+    def __init__(self, world: Any, cycle_s: float, remote: tuple[str, int],
+                 faults: KrcFaults | None = None, bind: tuple[str, int] = ("127.0.0.1", 0),
+                 profile: Any = None, joint_speed_limit: np.ndarray | None = None,
+                 quality_misses: tuple[int, int, int] = QUALITY_MISSES) -> None:
+        if not 0.001 <= cycle_s <= 0.1:
+            raise InputError(f"KRC cycle {cycle_s * 1000:g} ms: friOpen takes 1 to 100 ms")
+        if int(world.n_joints) != wire.N_JOINTS:
+            raise InputError(f"FRI 1.x carries 7 joints; the world has {world.n_joints}")
+        from tactcal.kinematics import ArmModel
+        from tactcal.profile import load_robot
+
+        self.world = world
+        self.cycle_s = float(cycle_s)
+        self.remote = (remote[0], int(remote[1]))
+        self.faults = faults or KrcFaults()
+        self.quality_misses = tuple(int(v) for v in quality_misses)
+        self._rng = np.random.default_rng(self.faults.seed)
+        if profile is None:  # SimWorld carries its arm model and with it the profile
+            profile = getattr(getattr(world, "arm", None), "profile", None) or load_robot("lwr4plus")
+        self.arm = ArmModel(profile)  # own instance: Pinocchio data is not shared across threads
+        self.speed_limit = (np.asarray(joint_speed_limit, float) if joint_speed_limit is not None
+                            else np.asarray(self.arm.model.velocityLimit, float))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.address: tuple[str, int] = self.sock.getsockname()
+        self._ctl = threading.Lock()  # guards what the handle's methods change
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="emulated-krc", daemon=True)
+
+        # FRI layer
+        self.fri_state = wire.STATE_MON  # friOpen done
+        self.power_on = True
+        self.error = 0
+        self.quality_cap = wire.QUALITY_PERFECT
+        self.pause_until = 0.0
+        self._force_fall_back = ""
+        self.closed = False
+        self._seq = 0
+        self._tick = 0
+        self._msr = wire.new_msr()
+        self._rx = wire.PacketBuffer(wire.CMD_DTYPE)
+        self._last_refl = 0  # sendSeqCount of the remote's last valid answer
+        self._open_seq: int | None = None  # the packet whose answer we wait for
+        self._open_sent_at = 0.0
+        self._open_answered = False
+        self._window = collections.deque(maxlen=WINDOW)  # True on time, False missed
+        self._latency = collections.deque(maxlen=WINDOW)
+        self._delayed: list[tuple[float, bytes]] = []
+        self._held: bytes | None = None  # reordering
+        # command mode bookkeeping
+        self._flags_at_start: int | None = None
+        self._first_cmd = False
+        self._prev_cmd: np.ndarray | None = None
+        self._cycles_since_cmd = 0
+        self._world_mode: ControlMode | None = None
+        # latest request of the remote (from its last valid answer)
+        self._req = hs.REQ_MONITOR
+        self._req_strategy = 0
+        self._req_min_quality = wire.QUALITY_PERFECT
+        self._req_version = 0
+        self._req_stiffness = np.zeros(7)
+        self._req_damping = np.zeros(7)
+        self._cmd_stiffness = np.zeros(7)
+        # KRL program
+        self.krl_state = hs.KRL_INIT
+        self.ack = hs.REQ_MONITOR
+        self.strategy = hs.STRATEGY_POSITION  # the program starts in position control
+        self.refused = hs.REFUSED_NONE
+        self._krl_every = max(1, round(KRL_TICK_S / self.cycle_s))
+        with world.lock:
+            self._krl_q = np.array(world.commanded_q(), float)  # the KRL interpolator's position
+            world.set_mode(ControlMode.MONITOR)
+        self._world_mode = ControlMode.MONITOR
+        # statistics
+        self.counts = collections.Counter()
+        self.bad_answers = collections.Counter()
+        self.injected = collections.Counter()
+        self.errors: list[str] = []
+        self.fallbacks: list[str] = []
+        self.entry_jumps: list[float] = []
+        self.max_cmd_speed = 0.0
+        self.mirror_errors = 0
+        self.miss_counter = 0
+        self.overruns = 0
+
+    # ------------------------------------------------------------------ handle API
+
+    def start(self) -> EmulatedKrc:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the socket (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+    def driver_url(self, **options: Any) -> str:
+        """The ``fri://`` URL a driver uses to serve this KRC."""
+        extra = "".join(f"&{k}={v}" for k, v in options.items())
+        return f"fri://{self.remote[0]}:{self.remote[1]}?krc={self.address[0]}:{self.address[1]}{extra}"
+
+    def set_faults(self, faults: KrcFaults) -> None:
+        with self._ctl:
+            self.faults = faults
+            self._rng = np.random.default_rng(faults.seed)
+
+    def cap_quality(self, quality: int = wire.QUALITY_PERFECT) -> None:
+        """Quality drop: report at most ``quality`` (PERFECT lifts the cap)."""
+        with self._ctl:
+            self.quality_cap = int(quality)
+
+    def power_off(self) -> None:
+        with self._ctl:
+            self.power_on = False
+
+    def power_up(self) -> None:
+        with self._ctl:
+            self.power_on = True
+
+    def drive_error(self) -> None:
+        with self._ctl:
+            self.error = ERR_DRIVE
+
+    def clear_error(self) -> None:
+        """Acknowledge the error, as the operator does on the pendant."""
+        with self._ctl:
+            self.error = 0
+
+    def pause(self, seconds: float) -> None:
+        """Send nothing for a while (cable pulled, KRC busy)."""
+        with self._ctl:
+            self.pause_until = time.monotonic() + seconds
+
+    def fall_back(self, reason: str = "operator") -> None:
+        """Leave command mode on the KRC's own account."""
+        with self._ctl:
+            self._force_fall_back = reason
+
+    def stats(self) -> dict:
+        """State, quality, counters, fall-backs and errors, as plain data."""
+        with self._ctl:
+            misses = self._misses()
+            on_time = self.counts["on_time"]
+            closed = self.counts["closed"]
+            lat = np.array(self._latency) if self._latency else np.zeros(1)
+            return {
+                "state": wire.STATE_NAMES[self.fri_state],
+                "quality": self._quality(),
+                "quality_name": wire.QUALITY_NAMES[self._quality()],
+                "krl_state": hs.KRL_STATE_NAMES[self.krl_state],
+                "ack": self.ack,
+                "strategy": self.strategy,
+                "power_on": self.power_on,
+                "error": self.error,
+                "cycle_s": self.cycle_s,
+                "sent": self.counts["sent"],
+                "answered": self.counts["answered"],
+                "on_time": on_time,
+                "late": self.counts["late"],
+                "missed": self.miss_counter,
+                "duplicate_answers": self.counts["duplicate_answers"],
+                "bad_answers": dict(self.bad_answers),
+                "on_time_share": on_time / closed if closed else 0.0,
+                "answer_rate": 1.0 - misses / WINDOW,
+                "miss_rate": misses / WINDOW,
+                "latency_s": float(lat.mean()),
+                "jitter_s": float(lat.std()),
+                "miss_counter": self.miss_counter,
+                "fell_back": len(self.fallbacks),
+                "fallbacks": list(self.fallbacks),
+                "errors": list(self.errors),
+                "entry_jumps": list(self.entry_jumps),
+                "max_cmd_speed": self.max_cmd_speed,
+                "mirror_errors": self.mirror_errors,
+                "commands": self.counts["commands"],
+                "overruns": self.overruns,
+                "injected": dict(self.injected),
+                "closed": self.closed,
+            }
+
+    # ------------------------------------------------------------------ quality and statistics
+
+    def _misses(self) -> int:
+        # slots not yet filled count as missed: quality must be earned
+        return (WINDOW - len(self._window)) + sum(1 for ok in self._window if not ok)
+
+    def _quality(self) -> int:
+        return min(quality_from_misses(self._misses(), self.quality_misses), self.quality_cap)
+
+    # ------------------------------------------------------------------ the loop
+
+    def _run(self) -> None:
+        t_next = time.monotonic()
+        try:
+            while not self._stop.is_set() and not self.closed:
+                self._cycle()
+                t_next += self.cycle_s
+                self._receive_until(t_next)
+                self._close_packet()
+                now = time.monotonic()
+                if now > t_next + self.cycle_s:  # we fell behind: skip, do not burst
+                    self.overruns += 1
+                    t_next = now
+        except OSError:
+            if not self._stop.is_set():
+                raise
+
+    def _cycle(self) -> None:
+        with self._ctl:
+            self._tick += 1
+            if self._force_fall_back and self.fri_state == wire.STATE_CMD:
+                self._fall_back(self._force_fall_back)
+            self._force_fall_back = ""
+            if (not self.power_on or self.error) and self.fri_state == wire.STATE_CMD:
+                self._fall_back("power off" if not self.power_on else ERROR_TEXT[self.error])
+            quality = self._quality()
+            if self.fri_state == wire.STATE_CMD and quality < wire.QUALITY_OK:
+                self._fall_back(f"bad timing (quality {wire.QUALITY_NAMES[quality]})")
+            if self._tick % self._krl_every == 0:
+                self._krl_step(quality)
+            paused = time.monotonic() < self.pause_until
+        world = self.world
+        with world.lock:
+            world.step(self.cycle_s)
+            q = np.array(world.measured_q(), float)
+            qc = np.array(world.commanded_q(), float)
+        if self.fri_state == wire.STATE_CMD:
+            self._cycles_since_cmd += 1
+        self._fill_msr(q, qc, quality)
+        if paused:
+            self._open_seq = None
+            return
+        self._open_seq = self._seq
+        self._open_answered = False
+        self._open_sent_at = time.monotonic()
+        self._send(self._msr.tobytes())
+
+    def _fill_msr(self, q: np.ndarray, qc: np.ndarray, quality: int) -> None:
+        m = self._msr
+        self._seq = (self._seq + 1) % wire.SEQ_MOD
+        m["sendSeqCount"] = self._seq
+        m["reflSeqCount"] = self._last_refl
+        m["krl_int"][:] = 0
+        ki = m["krl_int"]
+        ki[hs.KRL_STATE_I] = self.krl_state
+        ki[hs.ACK_I] = self.ack
+        ki[hs.STRATEGY_ACT_I] = self.strategy
+        ki[hs.REFUSED_I] = self.refused
+        ki[hs.VERSION_I] = hs.HANDSHAKE_VERSION
+        m["timestamp"] = self._tick * self.cycle_s
+        m["state"] = self.fri_state
+        m["quality"] = quality
+        m["desiredMsrSampleTime"] = self.cycle_s
+        m["desiredCmdSampleTime"] = self.cycle_s
+        misses = self._misses()
+        m["answerRate"] = 1.0 - misses / WINDOW
+        m["missRate"] = misses / WINDOW
+        if self._latency:
+            lat = np.fromiter(self._latency, float)
+            m["latency"] = lat.mean()
+            m["jitter"] = lat.std()
+        m["missCounter"] = self.miss_counter
+        m["power"] = 0x7F if self.power_on else 0
+        m["control"] = (wire.CONTROL_JNT_IMP if self.strategy == hs.STRATEGY_JNT_IMP
+                        else wire.CONTROL_POSITION)
+        m["error"] = self.error
+        m["temperature"] = 30.0
+        arm = self.arm
+        pose, J = arm.fk_jacobian(q)
+        m["msrJntPos"] = q
+        m["msrCartPos"] = pose[:3, :4].ravel()
+        m["cmdJntPos"] = self._krl_q
+        m["cmdJntPosFriOffset"] = qc - self._krl_q
+        krl_pose = arm.fk(self._krl_q)
+        m["cmdCartPos"] = krl_pose[:3, :4].ravel()
+        m["cmdCartPosFriOffset"] = (arm.fk(qc) - krl_pose)[:3, :4].ravel()
+        grav = pin.computeGeneralizedGravity(arm.model, arm.data, q)
+        m["msrJntTrq"] = grav
+        m["gravity"] = grav
+        m["jacobian"] = J[[0, 1, 2, 5, 4, 3], :].ravel()  # rows X Y Z RZ RY RX
+        M = pin.crba(arm.model, arm.data, q)
+        m["massMatrix"] = (np.triu(M) + np.triu(M, 1).T).ravel()  # crba fills the upper half
+
+    # ------------------------------------------------------------------ sending, with faults
+
+    def _send(self, data: bytes) -> None:
+        f, rng = self.faults, self._rng
+        self.counts["sent"] += 1
+        if f.drop and rng.random() < f.drop:
+            self.injected["drop"] += 1
+            return
+        if f.corrupt and rng.random() < f.corrupt:
+            self.injected["corrupt"] += 1
+            self._sendto(self._corrupted(data))  # instead of the packet, once
+            return
+        if f.reorder and rng.random() < f.reorder and self._held is None:
+            self.injected["reorder"] += 1
+            self._held = data
+            return
+        if f.delay and rng.random() < f.delay:
+            self.injected["delay"] += 1
+            self._delayed.append((time.monotonic() + f.delay_cycles * self.cycle_s, data))
+        else:
+            self._sendto(data)
+        if f.duplicate and rng.random() < f.duplicate:
+            self.injected["duplicate"] += 1
+            self._sendto(data)
+        if self._held is not None and self._held is not data:
+            held, self._held = self._held, None
+            self._sendto(held)
+
+    def _corrupted(self, data: bytes) -> bytes:
+        kind = int(self._rng.integers(5))
+        buf = bytearray(data)
+        if kind == 0:
+            return bytes(buf[: int(self._rng.integers(0, wire.MSR_SIZE))])  # truncated
+        if kind == 1:
+            return bytes(buf) + bytes(int(self._rng.integers(1, 64)))  # too long
+        if kind == 2:
+            buf[6:8] = (0x1005).to_bytes(2, "little")  # another datagram id
+        elif kind == 3:
+            buf[4:6] = (wire.MSR_SIZE - 4).to_bytes(2, "little")  # header packetSize wrong
+        else:
+            buf[:] = self._rng.integers(0, 256, wire.MSR_SIZE, dtype=np.uint8).tobytes()
+        return bytes(buf)
+
+    def _sendto(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.remote)
+        except OSError:
+            self.counts["send_errors"] += 1  # nobody listening yet (ICMP), or buffer full
+
+    # ------------------------------------------------------------------ receiving
+
+    def _receive_until(self, deadline: float) -> None:
+        rx = self._rx
+        while True:
+            now = time.monotonic()
+            if self._delayed:
+                due = [d for d in self._delayed if d[0] <= now]
+                for d in due:
+                    self._delayed.remove(d)
+                    self._sendto(d[1])
+            if now >= deadline:
+                return
+            wait = deadline - now
+            if self._delayed:
+                wait = min(wait, max(0.0, min(d[0] for d in self._delayed) - now))
+            ready, _, _ = select.select([self.sock], [], [], wait)
+            if not ready:
+                continue
+            while True:
+                try:
+                    n, addr = self.sock.recvfrom_into(rx.data)
+                except BlockingIOError:
+                    break
+                self._on_answer(n, addr, time.monotonic())
+
+    def _on_answer(self, n: int, addr: tuple, t: float) -> None:
+        rx = self._rx
+        reason = wire.classify_cmd(rx.data, n)
+        if reason is None and addr[0] != self.remote[0]:
+            reason = wire.DROP_SOURCE
+        if reason is not None:
+            self.bad_answers[reason] += 1
+            return
+        f = self.faults
+        if f.answer_drop and self._rng.random() < f.answer_drop:
+            self.injected["answer_drop"] += 1
+            return
+        rec = rx.rec
+        self.counts["answered"] += 1
+        refl = int(rec["reflSeqCount"])
+        if self._open_seq is None or refl != self._open_seq:
+            self.counts["late"] += 1  # an answer to an older packet: that one was already missed
+            return
+        if self._open_answered:
+            self.counts["duplicate_answers"] += 1
+            return
+        self._open_answered = True
+        self._latency.append(t - self._open_sent_at)
+        self._last_refl = int(rec["sendSeqCount"])
+        with self._ctl:
+            self._take_command(rec)
+
+    def _close_packet(self) -> None:
+        if self._open_seq is None:
+            return
+        with self._ctl:
+            ok = self._open_answered
+            self._window.append(ok)
+            self.counts["closed"] += 1
+            if ok:
+                self.counts["on_time"] += 1
+            else:
+                self.miss_counter += 1
+        self._open_seq = None
+
+    # ------------------------------------------------------------------ commands
+
+    def _take_command(self, rec: np.ndarray) -> None:
+        ki = rec["krl_int"]
+        kr = rec["krl_real"]
+        self._req = int(ki[hs.REQUEST_I])
+        self._req_strategy = int(ki[hs.STRATEGY_I])
+        self._req_min_quality = int(ki[hs.MIN_QUALITY_I]) or wire.QUALITY_PERFECT
+        self._req_version = int(ki[hs.VERSION_I])
+        self._req_stiffness = np.array(kr[hs.STIFFNESS_SLICE], float)
+        self._req_damping = np.array(kr[hs.DAMPING_SLICE], float)
+        flags = int(rec["cmdFlags"])
+        q_cmd = np.array(rec["jntPos"], float)
+        if self.fri_state != wire.STATE_CMD:
+            if flags & wire.FLAG_JNTPOS:
+                with self.world.lock:
+                    held = np.array(self.world.commanded_q(), float)
+                if np.abs(q_cmd - held).max() > MIRROR_TOLERANCE_RAD:
+                    self.mirror_errors += 1
+            return
+        self.counts["commands"] += 1
+        if self._flags_at_start is None:
+            self._flags_at_start = flags
+        elif flags != self._flags_at_start:
+            self._raise(ERR_FLAGS_CHANGED)
+            return
+        if not flags & wire.FLAG_JNTPOS:
+            return  # nothing to move; the KRC holds
+        with self.world.lock:
+            held = np.array(self.world.commanded_q(), float)
+        if self._first_cmd:
+            self._first_cmd = False
+            jump = float(np.abs(q_cmd - held).max())
+            self.entry_jumps.append(jump)
+            if jump > ENTRY_TOLERANCE_RAD:
+                self._raise(ERR_INTERPOLATION)
+                return
+            self._prev_cmd = held
+            self._cycles_since_cmd = 1
+        prev = self._prev_cmd if self._prev_cmd is not None else held
+        speed = np.abs(q_cmd - prev) / (max(1, self._cycles_since_cmd) * self.cycle_s)
+        self.max_cmd_speed = max(self.max_cmd_speed, float(speed.max()))
+        if np.any(speed > self.speed_limit):
+            self._raise(ERR_JOINT_SPEED)
+            return
+        self._prev_cmd = q_cmd
+        self._cycles_since_cmd = 0
+        if self.strategy == hs.STRATEGY_JNT_IMP:
+            if flags & wire.FLAG_JNTSTIFF:
+                self._cmd_stiffness = np.array(rec["jntStiffness"], float)
+            mode = ControlMode.GRAVITY if self._cmd_stiffness.max() < 1e-3 else ControlMode.POSITION
+        else:
+            mode = ControlMode.POSITION
+        with self.world.lock:
+            if mode != self._world_mode:
+                self.world.set_mode(mode)
+                self._world_mode = mode
+            self.world.set_command(q_cmd)
+
+    def _raise(self, code: int) -> None:
+        self.error = code
+        self.errors.append(ERROR_TEXT[code])
+        self._fall_back(ERROR_TEXT[code])
+
+    def _fall_back(self, reason: str) -> None:
+        """Leave command mode and stop the arm where it is."""
+        if self.fri_state == wire.STATE_CMD:
+            self.fallbacks.append(reason)
+        self._to_monitor()
+
+    def _to_monitor(self) -> None:
+        self.fri_state = wire.STATE_MON
+        self._flags_at_start = None
+        with self.world.lock:
+            self.world.set_mode(ControlMode.MONITOR)
+        self._world_mode = ControlMode.MONITOR
+
+    def _to_command(self) -> None:
+        self.fri_state = wire.STATE_CMD
+        self._flags_at_start = None
+        self._first_cmd = True
+        self._prev_cmd = None
+        self._cycles_since_cmd = 0
+        self._cmd_stiffness = self._req_stiffness.copy()
+
+    # ------------------------------------------------------------------ the KRL program
+
+    def _quality_ok(self, quality: int) -> bool:
+        want = self._req_min_quality if self._req_min_quality in (2, 3) else wire.QUALITY_PERFECT
+        return quality >= want
+
+    def _krl_step(self, quality: int) -> None:
+        """One pass of tactcal_fri.src's main loop (see krl/tactcal_fri.src)."""
+        s, req = self.krl_state, self._req
+        if s == hs.KRL_INIT:
+            self.krl_state = hs.KRL_WAIT_QUALITY
+        elif s == hs.KRL_WAIT_QUALITY:
+            if req == hs.REQ_FINISH:
+                self._finish()
+            elif self._quality_ok(quality):
+                self.krl_state = hs.KRL_READY
+        elif s == hs.KRL_READY:
+            if req == hs.REQ_FINISH:
+                self._finish()
+            elif req == hs.REQ_COMMAND and self.ack != hs.REQ_COMMAND:
+                if self._req_version != hs.HANDSHAKE_VERSION:
+                    self.refused = hs.REFUSED_VERSION
+                elif self._req_strategy not in hs.STRATEGIES:
+                    self.refused = hs.REFUSED_STRATEGY
+                elif not self.power_on or self.error:
+                    self.refused = hs.REFUSED_DRIVES
+                else:
+                    self.strategy = self._req_strategy  # $STIFFNESS.STRATEGY, COMMIT
+                    self.krl_state = hs.KRL_STARTING
+                    return
+                self.krl_state = hs.KRL_REFUSED
+        elif s == hs.KRL_STARTING:
+            if req != hs.REQ_COMMAND:
+                self.krl_state = hs.KRL_READY  # withdrawn before friStart
+            elif self._quality_ok(quality):
+                self._to_command()  # friStart(1.0); the FRI layer is in #CMD from now on
+                self.ack = hs.REQ_COMMAND
+                self.krl_state = hs.KRL_COMMAND
+        elif s == hs.KRL_COMMAND:
+            if self.fri_state != wire.STATE_CMD:
+                self.ack = hs.REQ_MONITOR
+                self.krl_state = hs.KRL_FELL_BACK
+            elif req != hs.REQ_COMMAND:
+                self._to_monitor()  # friStop()
+                self.krl_state = hs.KRL_STOPPING
+        elif s == hs.KRL_STOPPING:
+            self.ack = hs.REQ_MONITOR
+            self.krl_state = hs.KRL_READY
+        elif s in (hs.KRL_FELL_BACK, hs.KRL_REFUSED):
+            if req != hs.REQ_COMMAND:
+                self.refused = hs.REFUSED_NONE
+                self.krl_state = hs.KRL_WAIT_QUALITY
+        elif s == hs.KRL_FINISHED:
+            self.closed = True  # friClose(): no more packets
+
+    def _finish(self) -> None:
+        self.ack = hs.REQ_FINISH
+        self.krl_state = hs.KRL_FINISHED
+
+
+def start_emulated_krc(world: Any, cycle_s: float, remote: tuple[str, int] = ("127.0.0.1", 49938),
+                       faults: KrcFaults | None = None, **options: Any) -> EmulatedKrc:
+    """Start an emulated KRC sending to ``remote`` every ``cycle_s`` over ``world``.
+
+    ``world`` is a SimWorld (or anything with its methods). The returned
+    handle has ``stop()``, ``stats()``, ``driver_url()``, ``address`` (the
+    KRC's own UDP address, for the driver's ``krc=``) and the fault
+    injections (``cap_quality``, ``power_off``, ``drive_error``, ``pause``,
+    ``fall_back``, ``set_faults``). Options: ``bind``, ``profile``,
+    ``joint_speed_limit``, ``quality_misses``.
+    """
+    return EmulatedKrc(world, cycle_s, remote, faults, **options).start()

@@ -1,0 +1,483 @@
+"""The FRI driver against the emulated KRC, over real UDP on loopback, over the SimWorld.
+
+Timing on a shared test machine is noisy, so the emulator runs at 5 ms with
+lenient quality thresholds and the driver allows 20 missing cycles; the
+faults themselves are injected, never hoped for.
+"""
+
+from __future__ import annotations
+
+import _thread
+import socket
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from tactcal.drivers.fri import handshake as hs
+from tactcal.drivers.fri import wire
+from tactcal.drivers.fri.driver import robot_from_url
+from tactcal.drivers.fri.krc_emulator import EmulatedKrc, KrcFaults, start_emulated_krc
+from tactcal.drivers.sim import SimSensor
+
+from tactcal.devices import ControlMode
+from tactcal.errors import InputError, SafetyStop
+from tactcal.kinematics import ArmModel
+from tactcal.profile import load_robot, load_sensor
+from tactcal.registry import DeviceContext, UrlError
+from tactcal.sim.world import SimWorld
+from tactcal.tactile import FeatureExtractor
+
+CYCLE = 0.005
+LENIENT = (20, 50, 80)  # misses per 100 for PERFECT / OK / BAD on a busy test machine
+RP = load_robot("lwr4plus")
+SP = load_sensor("myrmex16")
+LIMITS = ArmModel(RP).limits
+
+
+class Rig:
+    def __init__(self, url_extra: str = "", krc_port: bool = False, seed: int = 0,
+                 faults: KrcFaults | None = None) -> None:
+        self.world = SimWorld(RP, SP, seed=seed, noise="realistic")
+        self.krc = EmulatedKrc(self.world, CYCLE, ("127.0.0.1", 0), faults,
+                               quality_misses=LENIENT)
+        krc = f"127.0.0.1:{self.krc.address[1]}" if krc_port else "127.0.0.1"
+        self.robot = robot_from_url(
+            f"fri://127.0.0.1:0?krc={krc}&missed=20&handshake_timeout=20{url_extra}",
+            DeviceContext(RP, SP, None))
+        self.krc.remote = self.robot.address
+        self.krc.start()
+
+    def close(self) -> None:
+        self.robot.close()
+        self.krc.stop()
+
+    def cycles(self, n: int, q: np.ndarray | None = None) -> None:
+        for _ in range(n):
+            st = self.robot.read()
+            self.robot.command(st.q_cmd if q is None else q)
+
+
+@pytest.fixture(autouse=True)
+def _short_switch_interval():
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)  # two threads of one process share the GIL
+    yield
+    sys.setswitchinterval(old)
+
+
+@pytest.fixture
+def rig():
+    r = Rig()
+    yield r
+    r.close()
+
+
+def _assert_clean(krc: EmulatedKrc) -> None:
+    s = krc.stats()
+    assert s["errors"] == [], s["errors"]
+    assert all(j < 1e-4 for j in s["entry_jumps"]), s["entry_jumps"]
+    assert s["max_cmd_speed"] <= LIMITS.v_max * 1.01
+    assert s["mirror_errors"] == 0
+
+
+def _wait_krc(krc: EmulatedKrc, key: str, value: object, timeout: float = 5.0) -> None:
+    end = time.monotonic() + timeout
+    while krc.stats()[key] != value:
+        assert time.monotonic() < end, f"emulator {key} stayed {krc.stats()[key]!r}"
+        time.sleep(0.01)
+
+
+# --------------------------------------------------------------------------- handshake
+
+
+def test_monitor_command_monitor_with_mirroring_and_bounded_commands(rig: Rig) -> None:
+    robot, krc = rig.robot, rig.krc
+    st = robot.open()
+    assert st.mode is ControlMode.MONITOR and robot.cycle_s == pytest.approx(CYCLE)
+    rig.cycles(40, q=np.full(7, 2.0))  # monitor mode: whatever we ask, the driver mirrors
+    assert krc.stats()["state"] == "monitor" and krc.stats()["commands"] == 0
+
+    st = robot.set_mode(ControlMode.POSITION)
+    assert st.mode is ControlMode.POSITION
+    s = krc.stats()
+    assert s["state"] == "command" and s["krl_state"] == "command" and s["ack"] == 1
+    assert s["strategy"] == hs.STRATEGY_JNT_IMP
+    flags = robot.stats()["cmd_flags"]
+    assert flags == wire.FLAG_JNTPOS | wire.FLAG_JNTSTIFF | wire.FLAG_JNTDAMP
+
+    # ask for a far, out-of-limits pose at once: the first answer is still the KRC's own
+    # command, and every later one is bounded
+    start = st.q_cmd.copy()
+    target = start + np.array([1.0, 0, 0, 0, 0, 0, 5.0])
+    robot.command(target)
+    sent = np.array(robot._tx["jntPos"], float)  # the packet just sent, as bytes on the wire
+    assert np.abs(sent - st.q_cmd).max() < 1e-6
+    for _ in range(60):
+        st = robot.read()
+        robot.command(target)
+    s = krc.stats()
+    # the KRC saw no jump either (within one bounded step, should that answer have been late)
+    assert len(s["entry_jumps"]) == 1 and s["entry_jumps"][0] < 1e-4, (s["entry_jumps"], s["late"])
+    moved = st.q_cmd - start
+    assert moved[0] > 0.01 and np.all(st.q_cmd <= LIMITS.upper + 1e-6)
+    assert robot.stats()["commands_cut"] > 0
+    assert robot.stats()["cmd_flags"] == flags  # never changed inside command mode
+
+    st = robot.set_mode(ControlMode.MONITOR)
+    s = krc.stats()
+    assert s["state"] == "monitor" and s["ack"] == 0 and s["fell_back"] == 0
+    rig.cycles(20)
+    _assert_clean(krc)
+    assert krc.stats()["krl_state"] == "ready"
+
+    # and again: the handshake re-arms
+    robot.set_mode(ControlMode.POSITION)
+    assert krc.stats()["state"] == "command"
+    robot.set_mode(ControlMode.MONITOR)
+    _assert_clean(krc)
+
+
+def test_position_control_strategy_and_no_gravity_there() -> None:
+    r = Rig("&control=position")
+    try:
+        r.robot.open()
+        with pytest.raises(InputError, match="impedance"):
+            r.robot.set_mode(ControlMode.GRAVITY)
+        r.robot.set_mode(ControlMode.POSITION)
+        assert r.krc.stats()["strategy"] == hs.STRATEGY_POSITION
+        assert r.robot.stats()["cmd_flags"] == wire.FLAG_JNTPOS
+        r.cycles(10)
+        r.robot.close()
+        assert r.krc.stats()["state"] == "monitor"
+        _assert_clean(r.krc)
+    finally:
+        r.close()
+
+
+def test_teach_in_under_gravity_compensation_until_the_sensor_reports_contact(rig: Rig) -> None:
+    robot, krc, world = rig.robot, rig.krc, rig.world
+    sensor = SimSensor(world, SP)
+    sensor.open()
+    features = FeatureExtractor(SP)
+    robot.open()
+    st = robot.set_mode(ControlMode.GRAVITY)
+    assert robot.stats()["mode"] == "gravity"
+    start = st.q.copy()
+    contact = None
+    for _ in range(int(8.0 / CYCLE)):
+        st = robot.read()
+        robot.command(None)  # ignored: the command follows the arm the person guides
+        c = features(sensor.latest().pressure)
+        if c.found:
+            contact = c
+            break
+    assert contact is not None, "the simulated person never reached the tip"
+    assert np.abs(st.q - start).max() > 1e-3  # the arm moved by hand, not by us
+    assert np.abs(st.q_cmd - st.q).max() < 0.01  # the command mirrors the guided arm
+    st = robot.set_mode(ControlMode.POSITION)  # stiffen where the person left it
+    assert st.mode is ControlMode.POSITION
+    rig.cycles(20)
+    robot.set_mode(ControlMode.MONITOR)
+    _assert_clean(krc)
+    assert krc.stats()["fell_back"] == 0
+
+
+# --------------------------------------------------------------------------- faults
+
+
+def _commanded_phase(r: Rig) -> np.ndarray:
+    r.robot.open()
+    r.robot.set_mode(ControlMode.POSITION)
+    st = r.robot.read()
+    goal = st.q_cmd + 0.02
+    r.robot.command(goal)
+    return goal
+
+
+def _run_until_stop(r: Rig, goal: np.ndarray, limit_s: float = 5.0) -> SafetyStop:
+    end = time.monotonic() + limit_s
+    with pytest.raises(SafetyStop) as info:
+        while time.monotonic() < end:
+            st = r.robot.read()
+            r.robot.command(goal)
+            r.last_q = st.q
+    return info.value
+
+
+def _assert_safe_hold(r: Rig) -> None:
+    """Back in monitor mode, holding near where the arm was; no KRC error from us."""
+    _wait_krc(r.krc, "state", "monitor")
+    s = r.krc.stats()
+    assert not [e for e in s["errors"] if e != "drive error"]
+    assert s["max_cmd_speed"] <= LIMITS.v_max * 1.01
+    with r.world.lock:
+        held, q = r.world.commanded_q(), r.world.q.copy()
+    assert np.abs(held - q).max() < 0.01
+    assert r.robot.stats()["mode"] == "monitor"
+
+
+@pytest.mark.parametrize("fault, message", [
+    (lambda k: k.cap_quality(wire.QUALITY_BAD), "quality"),
+    (lambda k: k.fall_back(), "left command mode"),
+    (lambda k: k.drive_error(), "drive error"),
+    (lambda k: k.power_off(), "drives were switched off"),
+])
+def test_krc_faults_end_in_a_safe_stop(fault, message: str) -> None:
+    r = Rig()
+    try:
+        goal = _commanded_phase(r)
+        r.cycles(10, goal)
+        threading.Timer(0.05, fault, args=(r.krc,)).start()
+        exc = _run_until_stop(r, goal)
+        assert message in str(exc) and "start again" in str(exc)
+        assert r.robot.stats()["last_stop"] == str(exc)
+        _assert_safe_hold(r)
+        r.robot.set_mode(ControlMode.MONITOR)  # what the procedure does next: harmless
+        r.cycles(5)
+    finally:
+        r.close()
+
+
+def test_no_packet_for_n_cycles_is_a_safe_stop() -> None:
+    r = Rig()
+    try:
+        goal = _commanded_phase(r)
+        r.krc.pause(1.0)
+        exc = _run_until_stop(r, goal)
+        assert "no packet from the KRC for 20 cycles" in str(exc)
+        assert r.robot.stats()["mode"] == "monitor"
+        # the KRC, left without answers, falls back and stops the arm on its own
+        _wait_krc(r.krc, "state", "monitor")
+        assert r.krc.stats()["fell_back"] == 1
+    finally:
+        r.close()
+
+
+def test_late_answers_on_our_side_are_a_safe_stop() -> None:
+    r = Rig()
+    try:
+        goal = _commanded_phase(r)
+        with pytest.raises(SafetyStop, match="late or skipped") as info:
+            for _ in range(200):
+                r.robot.read()
+                time.sleep(2.5 * CYCLE)  # a control tick far slower than the cycle
+                r.robot.command(goal)
+        assert "longer FRI cycle" in str(info.value)
+        assert r.robot.stats()["skipped"] + r.robot.stats()["late_answers"] >= 20
+        _assert_safe_hold(r)
+    finally:
+        r.close()
+
+
+def test_ctrl_c_ends_in_a_safe_stop() -> None:
+    r = Rig()
+    try:
+        goal = _commanded_phase(r)
+        threading.Timer(0.1, _thread.interrupt_main).start()
+        with pytest.raises(KeyboardInterrupt):
+            for _ in range(int(5.0 / CYCLE)):
+                r.robot.read()
+                r.robot.command(goal)
+        r.robot.close()  # the caller's path when Ctrl-C lands outside the driver
+        _assert_safe_hold(r)
+    finally:
+        r.close()
+
+
+def test_close_in_command_mode_returns_to_monitor(rig: Rig) -> None:
+    goal = _commanded_phase(rig)
+    rig.cycles(10, goal)
+    rig.robot.close()
+    s = rig.krc.stats()
+    assert s["state"] == "monitor" and s["fell_back"] == 0
+    _assert_clean(rig.krc)
+
+
+def test_refusals_and_drives_off_before_command_mode(rig: Rig) -> None:
+    robot, krc = rig.robot, rig.krc
+    robot.open()
+    krc.power_off()
+    rig.cycles(5)
+    from tactcal.errors import DeviceError
+
+    with pytest.raises(DeviceError, match="drives are off"):
+        robot.set_mode(ControlMode.POSITION)
+    st = robot.read()
+    assert not st.power_on  # monitor mode with drives off: mirrored, no fault
+    robot.command(None)
+    krc.power_up()
+    rig.cycles(3)
+    robot.set_mode(ControlMode.POSITION)
+    assert krc.stats()["state"] == "command"
+    robot.set_mode(ControlMode.MONITOR)
+    _assert_clean(krc)
+
+
+# --------------------------------------------------------------------------- wire hygiene
+
+
+def test_only_the_configured_krc_is_heard() -> None:
+    r = Rig(krc_port=True)
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        intruder.bind(("127.0.0.1", 0))
+        r.robot.open()
+        fake = wire.new_msr()
+        fake["sendSeqCount"] = 60000
+        fake["state"] = wire.STATE_CMD
+        fake["msrJntPos"] = 1.0
+        for _ in range(5):
+            intruder.sendto(fake.tobytes(), r.robot.address)
+        r.cycles(30)
+        s = r.robot.stats()
+        assert s["dropped"].get("source") == 5
+        assert s["state"] == "monitor"
+    finally:
+        intruder.close()
+        r.close()
+
+
+def test_wire_faults_are_dropped_and_counted_never_parsed() -> None:
+    faults = KrcFaults(duplicate=0.1, reorder=0.05, corrupt=0.1, drop=0.05, seed=3)
+    r = Rig(faults=faults)
+    try:
+        r.robot.open()
+        r.cycles(300)
+        r.krc.set_faults(KrcFaults())
+        r.cycles(20)  # everything injected has arrived by now
+        s, k = r.robot.stats(), r.krc.stats()
+        dropped = s["dropped"]
+        assert dropped.get("duplicate", 0) > 0 and dropped.get("stale", 0) > 0
+        framing = sum(dropped.get(x, 0) for x in ("size", "datagram_id", "packet_size",
+                                                  "field", "nonfinite", "implausible"))
+        assert framing == k["injected"]["corrupt"]
+        assert s["received"] == s["packets"] + sum(dropped.values())
+        assert k["mirror_errors"] == 0
+    finally:
+        r.close()
+
+
+# --------------------------------------------------------------------------- the emulator's own checks
+
+
+class RawRemote:
+    """A deliberately careless remote, to prove the emulated KRC catches what a KRC catches."""
+
+    def __init__(self, krc_world: SimWorld) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(1.0)
+        self.krc = start_emulated_krc(krc_world, CYCLE, self.sock.getsockname(),
+                                      quality_misses=LENIENT)
+        self.cmd = wire.new_cmd()
+        self.cmd["krl_int"][hs.VERSION_I] = hs.HANDSHAKE_VERSION
+        self.cmd["krl_int"][hs.STRATEGY_I] = hs.STRATEGY_POSITION
+        self.cmd["cmdFlags"] = wire.FLAG_JNTPOS
+        self.seq = 0
+
+    def step(self, q_fn) -> np.ndarray:  # noqa: ANN001 - q_fn(msr) -> jntPos
+        data, addr = self.sock.recvfrom(2048)
+        msr = wire.parse_msr(data)
+        self.seq += 1
+        self.cmd["sendSeqCount"] = self.seq
+        self.cmd["reflSeqCount"] = msr["sendSeqCount"]
+        self.cmd["jntPos"] = q_fn(msr)
+        self.sock.sendto(self.cmd.tobytes(), addr)
+        return msr
+
+    def close(self) -> None:
+        self.krc.stop()
+        self.sock.close()
+
+
+def _mirror(msr: np.ndarray) -> np.ndarray:
+    return msr["cmdJntPos"] + msr["cmdJntPosFriOffset"]
+
+
+@pytest.mark.parametrize("bad, error", [
+    ("jump", "FRI interpolation error"),
+    ("fast", "excessive commanded joint speed"),
+    ("flags", "cmdFlags changed during cmd mode"),
+])
+def test_emulated_krc_rejects_what_a_krc_rejects(bad: str, error: str) -> None:
+    remote = RawRemote(SimWorld(RP, SP, seed=1, noise="none"))
+    try:
+        remote.cmd["krl_int"][hs.REQUEST_I] = hs.REQ_COMMAND
+
+        def answer(m: np.ndarray) -> np.ndarray:  # a 0.05 rad jump on entry, if asked for
+            entry_jump = bad == "jump" and int(m["state"]) == wire.STATE_CMD
+            return _mirror(m) + (0.05 if entry_jump else 0.0)
+
+        for _ in range(2000):
+            msr = remote.step(answer)
+            if int(msr["state"]) == wire.STATE_CMD:
+                break
+        assert int(msr["state"]) == wire.STATE_CMD
+        if bad == "fast":
+            remote.step(lambda m: _mirror(m) + 0.05)  # 0.05 rad in 5 ms = 10 rad/s
+        if bad == "flags":
+            remote.cmd["cmdFlags"] = wire.FLAG_JNTPOS | wire.FLAG_JNTSTIFF
+            remote.step(_mirror)
+        for _ in range(5):
+            msr = remote.step(_mirror)
+        s = remote.krc.stats()
+        assert s["errors"] == [error]
+        assert int(msr["state"]) == wire.STATE_MON and int(msr["error"]) != 0
+        assert s["fallbacks"] == [error]
+    finally:
+        remote.close()
+
+
+def test_emulated_krc_quality_needs_answers_and_falls_back_on_silence() -> None:
+    remote = RawRemote(SimWorld(RP, SP, seed=2, noise="none"))
+    try:
+        msr = remote.step(_mirror)
+        assert int(msr["quality"]) < wire.QUALITY_OK  # nothing answered yet: not earned
+        remote.cmd["krl_int"][hs.REQUEST_I] = hs.REQ_COMMAND
+        for _ in range(2000):
+            msr = remote.step(_mirror)
+            if int(msr["state"]) == wire.STATE_CMD:
+                break
+        assert int(msr["quality"]) >= wire.QUALITY_OK
+        assert int(msr["krl_int"][hs.ACK_I]) == hs.REQ_COMMAND
+        time.sleep(0.6)  # stop answering: about 100 cycles missed
+        remote.sock.settimeout(0.5)
+        while True:  # drain what queued up meanwhile, then read a fresh one
+            msr = wire.parse_msr(remote.sock.recvfrom(2048)[0])
+            if int(msr["state"]) == wire.STATE_MON:
+                break
+        s = remote.krc.stats()
+        assert s["fell_back"] == 1 and "bad timing" in s["fallbacks"][0]
+        assert float(msr["missRate"]) > 0.5 and int(msr["missCounter"]) >= 50
+    finally:
+        remote.close()
+
+
+# --------------------------------------------------------------------------- URLs
+
+
+@pytest.mark.parametrize("url, text", [
+    ("fri://0.0.0.0:49938", "krc=ADDR is required"),
+    ("fri://0.0.0.0:99999?krc=127.0.0.1", "not a port number"),
+    ("fri://0.0.0.0:0?krc=127.0.0.1&speed=3", "unknown option"),
+    ("fri://0.0.0.0:0?krc=127.0.0.1&control=torque", "impedance or position"),
+    ("fri://0.0.0.0:0?krc=127.0.0.1&missed=0", "whole number"),
+    ("fri://0.0.0.0:0?krc=127.0.0.1&late=x", "not a number"),
+])
+def test_bad_urls_are_one_line_input_errors(url: str, text: str) -> None:
+    with pytest.raises(UrlError, match=text):
+        robot_from_url(url, DeviceContext(RP, SP, None))
+
+
+def test_open_without_a_krc_says_what_to_check() -> None:
+    from tactcal.errors import DeviceError
+
+    robot = robot_from_url("fri://127.0.0.1:0?krc=127.0.0.1&timeout=0.2",
+                           DeviceContext(RP, SP, None))
+    try:
+        with pytest.raises(DeviceError, match="tactcal_fri.src"):
+            robot.open()
+    finally:
+        robot.close()
