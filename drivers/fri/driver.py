@@ -165,7 +165,7 @@ class FriRobot:
         self._closed = False
         # statistics
         self.counts = {"received": 0, "accepted": 0, "answers": 0, "late": 0, "skipped": 0,
-                       "unanswered": 0, "cut": 0}
+                       "unanswered": 0, "cut": 0, "icmp_errors": 0}
         self.dropped = dict.fromkeys(wire.DROP_REASONS, 0)
         self._lat = np.zeros(_RING)
         self._period = np.zeros(_RING)
@@ -321,6 +321,13 @@ class FriRobot:
                 n, addr = self.sock.recvfrom_into(rx.data)
             except TimeoutError:
                 raise _LinkLost from None
+            except ConnectionError:  # ICMP from an earlier send: the KRC's port is closed
+                self.counts["icmp_errors"] += 1
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise _LinkLost from None
+                self._settimeout(left)
+                continue
             except OSError as exc:
                 raise DeviceError(f"FRI: UDP receive failed ({exc.strerror})") from None
             t = time.monotonic()
@@ -334,7 +341,11 @@ class FriRobot:
         st = self._accept(addr, t)
         # drain: if the caller was slow, answer only the newest packet
         while select.select([self.sock], [], [], 0)[0]:
-            n, addr = self.sock.recvfrom_into(rx.data)
+            try:
+                n, addr = self.sock.recvfrom_into(rx.data)
+            except ConnectionError:
+                self.counts["icmp_errors"] += 1
+                continue
             t = time.monotonic()
             self.counts["received"] += 1
             if self._valid(n, addr):

@@ -27,6 +27,7 @@ import collections
 import dataclasses
 import select
 import socket
+import struct
 import threading
 import time
 from typing import Any
@@ -140,6 +141,12 @@ class EmulatedKrc:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.setblocking(False)
+        # the kernel stamps each answer's arrival, so a busy emulator process does not
+        # mistake an answer that came on time for a late one (a real KRC runs in real time)
+        self._kernel_ts = hasattr(socket, "SO_TIMESTAMPNS")
+        if self._kernel_ts:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
+        self._anc = socket.CMSG_SPACE(16) if self._kernel_ts else 0
         self.address: tuple[str, int] = self.sock.getsockname()
         self._ctl = threading.Lock()  # guards what the handle's methods change
         self._stop = threading.Event()
@@ -355,7 +362,7 @@ class EmulatedKrc:
             return
         self._open_seq = self._seq
         self._open_answered = False
-        self._open_sent_at = time.monotonic()
+        self._open_sent_at = time.time()  # wall clock, as the kernel's receive stamps
         self._send(self._msr.tobytes())
 
     def _fill_msr(self, q: np.ndarray, qc: np.ndarray, quality: int) -> None:
@@ -474,10 +481,21 @@ class EmulatedKrc:
                 continue
             while True:
                 try:
-                    n, addr = self.sock.recvfrom_into(rx.data)
+                    n, anc, _, addr = self.sock.recvmsg_into([rx.mem], self._anc)
                 except BlockingIOError:
                     break
-                self._on_answer(n, addr, time.monotonic())
+                except ConnectionError:  # ICMP "port unreachable": the remote is not (yet) up
+                    self.counts["icmp_errors"] += 1
+                    continue
+                self._on_answer(n, addr, self._arrival(anc))
+
+    @staticmethod
+    def _arrival(anc: list) -> float:
+        for level, kind, data in anc:
+            if level == socket.SOL_SOCKET and kind == socket.SCM_TIMESTAMPNS and len(data) >= 16:
+                sec, nsec = struct.unpack("qq", data[:16])
+                return sec + nsec * 1e-9
+        return time.time()
 
     def _on_answer(self, n: int, addr: tuple, t: float) -> None:
         rx = self._rx
@@ -500,8 +518,12 @@ class EmulatedKrc:
         if self._open_answered:
             self.counts["duplicate_answers"] += 1
             return
+        latency = t - self._open_sent_at
+        if latency > self.cycle_s:
+            self.counts["late"] += 1  # after the next packet was due: missed, not applied
+            return
         self._open_answered = True
-        self._latency.append(t - self._open_sent_at)
+        self._latency.append(latency)
         self._last_refl = int(rec["sendSeqCount"])
         with self._ctl:
             self._take_command(rec)

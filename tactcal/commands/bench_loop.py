@@ -1,0 +1,224 @@
+"""``tactcal bench loop``: the control tick's compute time, and answers on time over real UDP.
+
+Part one times a representative control tick (features of a 16 x 16 image,
+FK and Jacobian, the online estimators, the servo's twist, damped least
+squares and the bounded joint command). Part two runs that tick inside the
+cycle of an emulated KRC in a separate process (as a KRC is a separate
+machine) at the chosen cycle, in command mode, and reports the share of
+answers the KRC received on time, as the KRC counts it.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from tactcal.cli import bench_app
+from tactcal.commands.common import print_json
+from tactcal.errors import DeviceError, InputError, SafetyStop
+
+GOAL_TICK_P99_S = 0.25e-3
+GOAL_ON_TIME = 0.999
+
+
+class ControlTick:
+    """One tick of the calibration's inner loop, over synthetic but realistic inputs."""
+
+    def __init__(self, robot_profile, sensor_profile, procedure) -> None:  # noqa: ANN001
+        from tactcal.estimators.pipeline import CalibrationEstimator
+        from tactcal.kinematics import ArmModel
+        from tactcal.servo import ServoGoal, TactileServo
+        from tactcal.tactile import FeatureExtractor, taxel_centres
+
+        self.arm = ArmModel(robot_profile)
+        self.features = FeatureExtractor(sensor_profile)
+        self.servo = TactileServo(self.arm, robot_profile, procedure.servo)
+        self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in)
+        self.est.begin("ep2")
+        self.goal = ServoGoal(c_goal=np.zeros(2), k_c=procedure.ep2.k_contact)
+        # a pressure blob circling 1 mm around the pad's centre, at about the desired force
+        x, y = taxel_centres(sensor_profile)
+        units = procedure.servo.f_des_n / sensor_profile.newton_per_unit
+        self.images = []
+        for a in np.linspace(0, 2 * np.pi, 64, endpoint=False):
+            w = np.exp(-((x - 1e-3 * np.cos(a)) ** 2 + (y - 1e-3 * np.sin(a)) ** 2) / 3.2e-5)
+            self.images.append((units * w / w.sum()).astype(np.float32))
+        self.R_es = np.eye(3)
+        self.r_es = np.array([0.0, 0.0, 0.1])
+        self.k = 0
+
+    def reset(self, q: np.ndarray) -> None:
+        self.servo.reset(q)
+
+    def __call__(self, t: float, q: np.ndarray, dt: float) -> np.ndarray:
+        self.k += 1
+        contact = self.features(self.images[self.k % 64])
+        g_T_e, J = self.arm.fk_jacobian(q)
+        self.est.observe(t, g_T_e, contact)
+        tw = self.servo.twist(g_T_e, self.R_es, self.r_es, contact, self.goal)
+        return self.servo.step(J, tw, dt)
+
+
+def _percentiles(x: np.ndarray) -> dict:
+    return {"n": int(x.size), "median_ms": float(np.median(x) * 1e3),
+            "p99_ms": float(np.percentile(x, 99) * 1e3), "max_ms": float(x.max() * 1e3)}
+
+
+def time_ticks(tick: ControlTick, q0: np.ndarray, n: int, dt: float) -> np.ndarray:
+    tick.reset(q0)
+    out = np.empty(n)
+    q = q0.copy()
+    for i in range(n):
+        t0 = time.perf_counter()
+        q = tick(i * dt, q, dt)
+        out[i] = time.perf_counter() - t0
+    return out
+
+
+def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,  # noqa: ANN001
+         duration: float) -> dict:
+    """The tick inside an emulated KRC's cycle, KRC in another process."""
+    from tactcal.devices import ControlMode
+    from tactcal.drivers.fri.driver import robot_from_url
+    from tactcal.registry import DeviceContext
+
+    # missed=100: an emulator process on a shared machine can stall for a few cycles, which a
+    # real KRC does not; the KRC's own count below shows every answer that was late
+    robot = robot_from_url("fri://127.0.0.1:0?krc=127.0.0.1&timeout=60&handshake_timeout=60"
+                           "&missed=100", DeviceContext(profile, None))
+    port = robot.address[1]
+    cmd = [sys.executable, "-c", "from tactcal.cli import main; main()", "sim", "krc",
+           "--remote", f"127.0.0.1:{port}", "--cycle-ms", f"{cycle_s * 1000:g}",
+           "--profile", profile_arg, "--json"]
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    result: dict = {"cycle_ms": cycle_s * 1000, "ended": ""}
+    times: list[float] = []
+    gc.collect()  # a full collection takes longer than many cycles: never inside the link
+    gc.freeze()
+    try:
+        st = robot.open()
+        st = robot.set_mode(ControlMode.POSITION)
+        tick.reset(st.q_cmd)
+        n0 = robot.stats()
+        t_end = time.monotonic() + duration
+        q = st.q_cmd
+        while st.host_time < t_end:
+            t0 = time.perf_counter()
+            q = tick(st.host_time, st.q, robot.cycle_s)
+            times.append(time.perf_counter() - t0)
+            robot.command(q)
+            st = robot.read()
+        robot.command(q)
+        n1 = robot.stats()
+        robot.set_mode(ControlMode.MONITOR)
+    except (SafetyStop, DeviceError) as exc:
+        result["ended"] = str(exc)
+        n0 = n0 if "n0" in locals() else robot.stats()
+        n1 = robot.stats()
+    finally:
+        gc.unfreeze()
+        robot.close()
+        if child.poll() is None:
+            os.kill(child.pid, signal.SIGINT)  # our own child: it prints its statistics
+        try:
+            out, errtext = child.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            out, errtext = child.communicate()
+    try:
+        krc = json.loads(out.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        raise DeviceError(f"bench loop: the emulated KRC failed: {errtext.strip()[-300:]}") from None
+    answers = n1["answers"] - n0["answers"]
+    late = (n1["late_answers"] - n0["late_answers"]) + (n1["skipped"] - n0["skipped"])
+    result.update({
+        "duration_s": duration,
+        "answers": answers,
+        "on_time_share_local": 1.0 - late / answers if answers else 0.0,
+        "late_or_skipped_local": late,
+        "on_time_share_krc": krc["on_time_share"],
+        "krc_sent": krc["sent"],
+        "krc_missed": krc["missed"],
+        "krc_overruns": krc["overruns"],
+        "krc_fell_back": krc["fell_back"],
+        "krc_errors": krc["errors"],
+        "answer_latency_s": n1["answer_latency_s"],
+        "tick_in_loop": _percentiles(np.array(times)) if times else None,
+    })
+    return result
+
+
+@bench_app.command("loop")
+def bench_loop(
+    duration: float = typer.Option(30.0, "--duration", help="Seconds against the emulated KRC."),
+    cycle_ms: float = typer.Option(1.0, "--cycle-ms", help="FRI cycle of the emulated KRC."),
+    ticks: int = typer.Option(20000, "--ticks", help="Ticks to time in isolation."),
+    no_live: bool = typer.Option(False, "--no-live", help="Only time the tick."),
+    check: bool = typer.Option(False, "--check", help="Exit 1 if a goal is missed."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
+    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
+) -> None:
+    """Time the control tick, and count answers on time against an emulated KRC."""
+    from tactcal.profile import load_procedure, load_robot, load_sensor
+
+    if ticks < 100:
+        raise InputError("--ticks must be at least 100")
+    if not 1.0 <= cycle_ms <= 100.0:
+        raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
+    if not no_live and not 0.5 <= duration <= 3600:
+        raise InputError("--duration must be in 0.5..3600 s")
+    rp, sp, pp = load_robot(profile), load_sensor(sensor_profile), load_procedure("default")
+    tick = ControlTick(rp, sp, pp)
+    q0 = np.array(rp.home_q, float)
+    time_ticks(tick, q0, 200, cycle_ms / 1000)  # warm-up: imports, caches
+    gc.collect()
+    gc.freeze()
+    try:
+        t = time_ticks(tick, q0, ticks, cycle_ms / 1000)
+    finally:
+        gc.unfreeze()
+    report: dict = {"tick": {**_percentiles(t), "goal_p99_ms": GOAL_TICK_P99_S * 1e3,
+                             "ok": bool(np.percentile(t, 99) < GOAL_TICK_P99_S)}}
+    if not no_live:
+        lv = live(ControlTick(rp, sp, pp), rp, profile, cycle_ms / 1000, duration)
+        lv["goal_on_time"] = GOAL_ON_TIME
+        lv["ok"] = bool(not lv["ended"] and lv["on_time_share_krc"] >= GOAL_ON_TIME)
+        report["live"] = lv
+    report["ok"] = all(part["ok"] for part in report.values() if isinstance(part, dict))
+    if json_out:
+        print_json(report)
+    else:
+        _print(report)
+    if check and not report["ok"]:
+        raise typer.Exit(code=1)
+
+
+def _print(report: dict) -> None:
+    tk = report["tick"]
+    t = Table(title="bench loop", show_header=False)
+    t.add_row("tick compute", f"median {tk['median_ms']:.3f} ms, p99 {tk['p99_ms']:.3f} ms, "
+              f"max {tk['max_ms']:.3f} ms over {tk['n']} ticks (goal p99 < "
+              f"{tk['goal_p99_ms']:.2f} ms: {'met' if tk['ok'] else 'MISSED'})")
+    lv = report.get("live")
+    if lv:
+        t.add_row("live", f"{lv['cycle_ms']:g} ms cycle for {lv['duration_s']:g} s, "
+                  f"{lv['answers']} answers")
+        t.add_row("on time (KRC)", f"{lv['on_time_share_krc'] * 100:.3f} % (goal "
+                  f"{lv['goal_on_time'] * 100:.1f} %: {'met' if lv['ok'] else 'MISSED'})")
+        t.add_row("on time (here)", f"{lv['on_time_share_local'] * 100:.3f} %")
+        t.add_row("KRC", f"missed {lv['krc_missed']}, overruns {lv['krc_overruns']}, "
+                  f"fell back {lv['krc_fell_back']}, errors {lv['krc_errors']}")
+        if lv["ended"]:
+            t.add_row("[red]ended early[/]", lv["ended"])
+    Console(highlight=False).print(t)

@@ -1,0 +1,77 @@
+"""``tactcal sim krc``: an emulated KRC over the simulated world, on this machine's UDP."""
+
+from __future__ import annotations
+
+import time
+
+import typer
+from rich.table import Table
+
+from tactcal.cli import sim_app
+from tactcal.commands.common import err, print_json
+from tactcal.errors import InputError
+from tactcal.profile import load_robot, load_sensor
+
+
+def _address(text: str, what: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or int(port) > 65535:
+        raise InputError(f"{what} '{text}': expected HOST:PORT, e.g. 127.0.0.1:49938")
+    return host, int(port)
+
+
+@sim_app.command("krc")
+def sim_krc(
+    remote: str = typer.Option("127.0.0.1:49938", "--remote",
+                               help="Where tactcal's FRI driver listens (fri://HOST:PORT)."),
+    bind: str = typer.Option("127.0.0.1:0", "--bind", help="The KRC's own UDP address."),
+    cycle_ms: float = typer.Option(4.0, "--cycle-ms", help="FRI cycle, 1 to 100 ms (friOpen)."),
+    duration: float = typer.Option(0.0, "--duration", help="Seconds to run; 0 = until Ctrl-C."),
+    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
+    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
+    seed: int = typer.Option(0, "--seed", help="Draws the simulated tool, object and person."),
+    noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
+    fault: list[str] = typer.Option([], "--fault", help="Wire fault NAME=P, repeatable: drop, "
+                                    "delay, duplicate, reorder, corrupt, answer_drop (each a "
+                                    "probability per packet), delay_cycles, seed."),
+    json_out: bool = typer.Option(False, "--json", help="Print the final statistics as JSON."),
+) -> None:
+    """Play a KRC running tactcal_fri.src: FRI packets at the cycle, handshake, faults."""
+    from tactcal.drivers.fri.krc_emulator import KrcFaults, start_emulated_krc
+    from tactcal.sim.world import NOISE_MODELS, SimWorld
+
+    if not 1.0 <= cycle_ms <= 100.0:
+        raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
+    if duration < 0:
+        raise InputError("--duration must be >= 0")
+    if noise not in NOISE_MODELS:
+        raise InputError(f"--sim-noise: '{noise}' is not one of {', '.join(NOISE_MODELS)}")
+    faults = KrcFaults.parse(fault)
+    rp, sp = load_robot(profile), load_sensor(sensor_profile)
+    world = SimWorld(rp, sp, seed=seed, noise=noise)
+    try:
+        krc = start_emulated_krc(world, cycle_ms / 1000.0, _address(remote, "--remote"), faults,
+                                 bind=_address(bind, "--bind"))
+    except OSError as exc:
+        raise InputError(f"--bind {bind}: cannot bind ({exc.strerror})") from None
+    url = krc.driver_url()
+    err.print(f"emulated KRC on {krc.address[0]}:{krc.address[1]}, every {cycle_ms:g} ms to "
+              f"{remote}; serve it with --robot '{url}'")
+    try:
+        end = time.monotonic() + duration if duration > 0 else float("inf")
+        while time.monotonic() < end and not krc.closed:
+            time.sleep(min(0.05, max(0.0, end - time.monotonic())))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        krc.stop()
+    stats = krc.stats()
+    if json_out:
+        print_json(stats)
+        return
+    table = Table(title="emulated KRC", show_header=False)
+    for key in ("state", "quality_name", "krl_state", "sent", "on_time", "late", "missed",
+                "on_time_share", "answer_rate", "latency_s", "jitter_s", "fell_back",
+                "fallbacks", "errors", "overruns", "injected"):
+        table.add_row(key, str(stats[key]))
+    err.print(table)

@@ -1,0 +1,135 @@
+"""``tactcal doctor``, ``tactcal sim krc`` and ``tactcal bench loop`` over loopback UDP."""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+import types
+
+import pytest
+from tactcal.drivers.fri.krc_emulator import start_emulated_krc
+from typer.testing import CliRunner
+
+from tactcal.cli import _register, app
+from tactcal.errors import InputError
+from tactcal.profile import load_robot, load_sensor
+from tactcal.sim.world import SimWorld
+
+_register()
+runner = CliRunner()
+RP, SP = load_robot("lwr4plus"), load_sensor("myrmex16")
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture
+def krc():
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
+    port = _free_port()
+    k = start_emulated_krc(SimWorld(RP, SP, seed=4), 0.01, ("127.0.0.1", port),
+                           quality_misses=(20, 50, 80))
+    yield k, f"fri://127.0.0.1:{port}?krc=127.0.0.1&missed=50"
+    k.stop()
+    sys.setswitchinterval(old)
+
+
+def test_doctor_json_reports_a_healthy_link_in_monitor_mode_only(krc) -> None:
+    k, url = krc
+    res = runner.invoke(app, ["doctor", "--robot", url, "--duration", "1.5", "--json"])
+    rep = json.loads(res.stdout)
+    r = rep["robot"]
+    assert rep["healthy"] is r["healthy"] and (res.exit_code == 0) is rep["healthy"], r["problems"]
+    assert r["state"] == "monitor" and r["packets"] > 50
+    assert r["cycle_s"] == pytest.approx(0.01, rel=0.2)
+    assert 0 <= r["quality"] <= 3 and len(r["q_rad"]) == 7
+    assert len(r["flange_pose"]) == 4 and len(r["krc_flange_pose"]) == 4
+    for key in ("krc_answer_rate", "krc_latency_s", "krc_jitter_s", "krc_miss_rate",
+                "krc_miss_counter", "answer_latency_s", "dropped"):
+        assert key in r["stats"]
+    s = k.stats()
+    assert s["commands"] == 0 and s["mirror_errors"] == 0 and s["state"] == "monitor"
+    assert s["krl_state"] in ("ready", "waiting for quality")
+
+
+def test_doctor_reports_a_drive_error_as_unhealthy(krc) -> None:
+    k, url = krc
+    k.drive_error()
+    res = runner.invoke(app, ["doctor", "--robot", url, "--duration", "0.5", "--json"])
+    rep = json.loads(res.stdout)
+    assert res.exit_code == 1 and rep["healthy"] is False
+    assert any("drive error" in p for p in rep["robot"]["problems"])
+
+
+def test_doctor_without_a_krc_is_unhealthy_not_a_crash() -> None:
+    url = f"fri://127.0.0.1:{_free_port()}?krc=127.0.0.1&timeout=0.3"
+    res = runner.invoke(app, ["doctor", "--robot", url, "--duration", "0.2", "--json"])
+    rep = json.loads(res.stdout)
+    assert res.exit_code == 1 and rep["healthy"] is False
+    assert rep["robot"]["packets"] == 0 and "tactcal_fri.src" in rep["robot"]["problems"][0]
+
+
+def test_doctor_combines_robot_and_sensor(krc, monkeypatch) -> None:
+    k, url = krc
+    calls = []
+
+    def sensor_health(u: str, duration: float, ctx) -> dict:  # noqa: ANN001
+        calls.append((u, duration, ctx.sensor_profile.name))
+        return {"healthy": False, "frames": 0, "problems": ["no frames"]}
+
+    fake = types.ModuleType("tactcal.commands.doctor_sensor")
+    fake.sensor_health = sensor_health
+    monkeypatch.setitem(sys.modules, "tactcal.commands.doctor_sensor", fake)
+    res = runner.invoke(app, ["doctor", "--robot", url, "--sensor", "serial:///dev/null",
+                              "--duration", "0.3", "--json"])
+    rep = json.loads(res.stdout)
+    assert set(rep) == {"healthy", "robot", "sensor"}
+    assert rep["healthy"] is False and res.exit_code == 1  # the sensor is not healthy
+    assert calls == [("serial:///dev/null", 0.3, "myrmex16")]
+
+
+def test_doctor_bad_input() -> None:
+    res = runner.invoke(app, ["doctor", "--duration", "1"])
+    assert isinstance(res.exception, InputError)
+    res = runner.invoke(app, ["doctor", "--robot", "fri://0.0.0.0:0", "--duration", "1"])
+    assert isinstance(res.exception, InputError) and "krc=" in str(res.exception)
+
+
+def test_sim_krc_sends_measurements_to_the_remote() -> None:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    try:
+        res = runner.invoke(app, ["sim", "krc", "--remote", f"127.0.0.1:{sink.getsockname()[1]}",
+                                  "--cycle-ms", "5", "--duration", "0.3", "--fault", "drop=0.5",
+                                  "--json"])
+        stats = json.loads(res.stdout)
+        assert res.exit_code == 0 and stats["sent"] > 10
+        assert stats["injected"]["drop"] > 0 and stats["on_time"] == 0
+        data = sink.recv(2048)
+        assert len(data) == 916 and data[6:8] == (0x2006).to_bytes(2, "little")
+    finally:
+        sink.close()
+    res = runner.invoke(app, ["sim", "krc", "--fault", "explode=1"])
+    assert isinstance(res.exception, InputError)
+    res = runner.invoke(app, ["sim", "krc", "--cycle-ms", "0.5"])
+    assert isinstance(res.exception, InputError)
+
+
+def test_bench_loop_reports_tick_times_and_answers_on_time() -> None:
+    res = runner.invoke(app, ["bench", "loop", "--ticks", "300", "--duration", "1",
+                              "--cycle-ms", "5", "--json"])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(res.stdout)
+    tick = rep["tick"]
+    assert tick["n"] == 300 and 0 < tick["median_ms"] <= tick["p99_ms"] <= tick["max_ms"]
+    live = rep["live"]  # a busy machine may end it early: that is reported, not hidden
+    assert live["krc_sent"] > 0 and 0.0 <= live["on_time_share_krc"] <= 1.0
+    assert live["krc_errors"] == [] and isinstance(live["ended"], str)
+    assert live["ok"] is (not live["ended"] and live["on_time_share_krc"] >= 0.999)
