@@ -35,7 +35,8 @@ err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
 
 # each module adds its commands to app / bench_app / sim_app when imported
 COMMAND_MODULES = [
-    "calibrate", "bench_accuracy", "bench_replay", "bench_parser", "export_urdf", "sim_sensor",
+    "calibrate", "doctor", "export_urdf", "sim_krc", "sim_sensor",
+    "bench_accuracy", "bench_loop", "bench_parser", "bench_replay",
 ]
 
 
