@@ -61,6 +61,9 @@ def calibrate(
                                 "a timestamped file in ./sessions."),
     replay: Path = typer.Option(None, "--replay", help="Re-run the estimators on a recording, "
                                 "without hardware."),
+    wire: bool = typer.Option(False, "--wire", help="With --sim: go through the emulated KRC "
+                              "(loopback UDP) and the emulated sensor (a pty) with the real "
+                              "drivers; runs in real time."),
     partial: bool = typer.Option(False, "--partial", help="With --replay: use the readable part "
                                  "of a damaged recording."),
 ) -> None:
@@ -82,7 +85,9 @@ def calibrate(
     setup = load_profiles(profile, sensor_profile, procedure, overrides)
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
-        robot, sensor = "sim://", "sim://"
+        robot, sensor = _wire_devices(setup) if wire else ("sim://", "sim://")
+    elif wire:
+        raise InputError("--wire only applies with --sim")
     rec_path = record or default_session_path("calibrate")
     check_writable(Path(rec_path), force)
     velocity_noise = 0.001 if sim and sim_noise == "paper" else 0.0
@@ -206,3 +211,21 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
             out["truth"] = pose_json(truth)
             out["error"] = pose_error(frame.T, truth)
         print_json(out)
+
+
+def _wire_devices(setup: Setup) -> tuple[str, str]:
+    """Start the emulated KRC and sensor over the simulated world; their driver URLs."""
+    import socket
+
+    from tactcal.drivers.agni.emulator import start_emulated_sensor
+    from tactcal.drivers.fri.krc_emulator import start_emulated_krc
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port for our driver
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    krc = start_emulated_krc(setup.world, setup.robot_profile.fri_cycle_s,
+                             remote=("127.0.0.1", port), profile=setup.robot_profile)
+    setup.stoppers.append(krc.stop)
+    pad = start_emulated_sensor(setup.world, period_s=setup.sensor_profile.period_s)
+    setup.stoppers.append(pad.stop)
+    return krc.driver_url(), pad.url
