@@ -123,16 +123,17 @@ class Calibration:
     # ------------------------------------------------------------------ the run
 
     def run(self) -> CalibrationResult:
+        # collect before the robot's link is up: a full collection can stall for 100 ms
+        gc.collect()
+        gc.freeze()  # and no collector pauses over the set-up's objects inside the ticks
+        self.sensor.open()
         state = self.robot.open()
         self._state = state
         self._t_last = state.host_time
-        self.sensor.open()
         first = self.sensor.latest()
         if first is not None and self.features(first.pressure).found:
             raise SafetyStop("the pad reports a contact before the start: lift the tool off the "
                              "tip (at least 2 cm) and start again, so the baseline is unloaded")
-        gc.collect()
-        gc.freeze()  # no collector pauses over the set-up's objects inside the ticks
         try:
             self._sequence()
         except KeyboardInterrupt:

@@ -57,6 +57,17 @@ def taxel_to_metres(profile: SensorProfile, col: float, row: float) -> np.ndarra
                      (row - (profile.rows - 1) / 2.0) * profile.pitch_m])
 
 
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """One ring of 8-neighbours around a mask (ndimage's dilation costs 10x more on 16 x 16)."""
+    g = mask.copy()
+    g[1:, :] |= mask[:-1, :]
+    g[:-1, :] |= mask[1:, :]
+    h = g.copy()
+    h[:, 1:] |= g[:, :-1]
+    h[:, :-1] |= g[:, 1:]
+    return h
+
+
 class FeatureExtractor:
     """Eq. 1 for one sensor; arrays are made once, not per frame."""
 
@@ -76,9 +87,8 @@ class FeatureExtractor:
         else:
             sums = ndimage.sum_labels(pressure, self._labels, index=np.arange(1, n + 1))
             region = self._labels == (int(np.argmax(sums)) + 1)
-        if prof.region_growth:
-            region = ndimage.binary_dilation(region, structure=_EIGHT,
-                                             iterations=prof.region_growth)
+        for _ in range(prof.region_growth):
+            region = _grow(region)
         w = pressure[region]
         p = float(w.sum())
         force = p * prof.newton_per_unit

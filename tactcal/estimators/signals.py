@@ -11,7 +11,17 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.signal import medfilt
-from scipy.spatial.transform import Rotation
+
+
+def log_so3_many(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors of (N, 3, 3) rotations well below pi (here: within a few ticks)."""
+    tr = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(tr)
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+    s = np.sin(theta)
+    # theta / (2 sin theta) -> 1/2 as theta -> 0 (series, so no 0/0)
+    k = np.where(theta > 1e-6, theta / (2.0 * np.where(s == 0, 1.0, s)), 0.5 + theta**2 / 12.0)
+    return vee * k[:, None]
 
 
 def slope(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -34,7 +44,7 @@ def flange_velocity(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, m: int,
     sl = slice(m - half, m + half + 1)
     Rm = R_e[m]
     v_world = slope(t[sl], p_e[sl])
-    phi = Rotation.from_matrix(np.einsum("ji,njk->nik", Rm, R_e[sl])).as_rotvec()  # body frame
+    phi = log_so3_many(np.einsum("ji,njk->nik", Rm, R_e[sl]))  # body-frame rotation vectors
     return Rm.T @ v_world, slope(t[sl], phi)
 
 
