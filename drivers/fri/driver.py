@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import select
 import socket
+import struct
 import time
 from typing import Any
 
@@ -40,6 +41,9 @@ from tactcal.registry import DeviceContext, UrlError, split_url
 from . import handshake as hs
 from . import wire
 
+_INTF_CODES = struct.Struct("<f2H")  # timestamp, state, quality at 140
+_STATS = struct.Struct("<4fI")  # answerRate, latency, jitter, missRate, missCounter at 160
+_ROBOT_CODES = struct.Struct("<3H")  # power, control, error at 180
 _RING = 4096  # samples kept for the latency / cycle statistics
 _RESYNC_STALE = 20  # this many "stale" packets in a row: the KRC restarted, follow it
 _HOLD_S = 0.1  # a safe stop holds this long before asking for monitor mode
@@ -116,6 +120,12 @@ class FriRobot:
         self._timeout_now: float | None = None
         # receive side: one buffer (values are copied out on acceptance)
         self._rx = wire.PacketBuffer(wire.MSR_DTYPE)
+        r = self._rx.rec  # views into the receive buffer, made once
+        self._v_krl = r["krl_int"]
+        self._v_cart = r["msrCartPos"]
+        self._v_q = r["msrJntPos"]
+        self._v_cmd = r["cmdJntPos"]
+        self._v_off = r["cmdJntPosFriOffset"]
         self._peer: tuple[str, int] | None = None
         self._last_seq: int | None = None
         self._stale_run = 0
@@ -361,7 +371,7 @@ class FriRobot:
                                or (self.krc[1] is not None and addr[1] != self.krc[1])):
             reason = wire.DROP_SOURCE
         if reason is None and self._last_seq is not None:
-            seq = int(self._rx.rec["sendSeqCount"])
+            seq = wire.header_fields(self._rx.data)[0]
             if seq == self._last_seq:
                 reason = wire.DROP_DUPLICATE
             elif not wire.seq_newer(seq, self._last_seq):
@@ -375,7 +385,7 @@ class FriRobot:
         return True
 
     def _accept(self, addr: tuple, t: float) -> RobotState:
-        r = self._rx.rec
+        buf = self._rx.data
         self._peer = addr
         if self._state is not None:
             self._period[self._n_period % _RING] = t - self._t_arrival
@@ -383,23 +393,20 @@ class FriRobot:
         self._t_arrival = t
         self._pending = True
         self.counts["accepted"] += 1
-        seq = int(r["sendSeqCount"])
+        seq = wire.header_fields(buf)[0]
         self._last_seq = self._msr_seq = seq
-        self._fri_state = int(r["state"])
-        self._quality = int(r["quality"])
-        self._power = int(r["power"])
-        self._error = int(r["error"])
-        self._control = int(r["control"])
-        self._krl[:] = r["krl_int"]
+        stamp, self._fri_state, self._quality = _INTF_CODES.unpack_from(buf, 140)
+        self._power, self._control, self._error = _ROBOT_CODES.unpack_from(buf, 180)
+        self._krl[:] = self._v_krl
         ks = self._krc_stats
-        ks[0], ks[1], ks[2], ks[3], ks[4] = (r["answerRate"], r["latency"], r["jitter"],
-                                             r["missRate"], r["missCounter"])
-        self._cart[:] = r["msrCartPos"]
-        q = r["msrJntPos"].astype(float)
-        q_cmd = r["cmdJntPos"].astype(float) + r["cmdJntPosFriOffset"]
+        ks[:] = _STATS.unpack_from(buf, 160)
+        self._cart[:] = self._v_cart
+        q = self._v_q.astype(float)
+        q_cmd = self._v_cmd.astype(float)
+        q_cmd += self._v_off
         commanded = self._in_cmd and self._fri_state == wire.STATE_CMD
         st = RobotState(
-            host_time=t, robot_time=float(r["timestamp"]), q=q, q_cmd=q_cmd,
+            host_time=t, robot_time=stamp, q=q, q_cmd=q_cmd,
             mode=self._mode if commanded else ControlMode.MONITOR, quality=self._quality,
             power_on=self._power != 0,
             error=f"drive error {self._error}" if self._error else "",

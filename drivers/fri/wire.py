@@ -14,6 +14,9 @@ malformed input.
 
 from __future__ import annotations
 
+import math
+import struct
+
 import numpy as np
 
 # --------------------------------------------------------------------------- constants
@@ -156,13 +159,18 @@ DROP_REASONS = (DROP_SIZE, DROP_ID, DROP_PACKET_SIZE, DROP_SOURCE, DROP_FIELD,
 
 _MAX_ABS_JOINT = 2.0 * np.pi  # rad; no LWR joint turns further, anything beyond is garbage
 
-_U16 = np.dtype("<u2")
+# precompiled views for the checks (struct is several times faster than numpy on a few fields)
+_HDR = struct.Struct("<4H")
+_INTF_CODES = struct.Struct("<f2H")  # timestamp, state, quality at 140
+_U16 = struct.Struct("<H")
+_J7 = struct.Struct("<7f")
+_J14 = struct.Struct("<14f")
+_U32 = struct.Struct("<I")
 
 
 def header_fields(buf: bytes | bytearray | memoryview) -> tuple[int, int, int, int]:
     """(sendSeqCount, reflSeqCount, packetSize, datagramId) of any datagram of >= 8 bytes."""
-    h = np.frombuffer(buf, _U16, 4)
-    return int(h[0]), int(h[1]), int(h[2]), int(h[3])
+    return _HDR.unpack_from(buf, 0)
 
 
 def classify_msr(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None:
@@ -174,20 +182,20 @@ def classify_msr(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None
     """
     if nbytes != MSR_SIZE:
         return DROP_SIZE
-    _, _, size, dgram = header_fields(buf)
+    _, _, size, dgram = _HDR.unpack_from(buf, 0)
     if dgram != MSR_DATAGRAM_ID:
         return DROP_ID
     if size != MSR_SIZE:
         return DROP_PACKET_SIZE
-    p = np.frombuffer(buf, MSR_DTYPE, 1)[0]
-    if int(p["state"]) > STATE_CMD or int(p["quality"]) > QUALITY_PERFECT \
-            or int(p["control"]) > CONTROL_JNT_IMP:
+    stamp, state, quality = _INTF_CODES.unpack_from(buf, 140)
+    if state > STATE_CMD or quality > QUALITY_PERFECT or _U16.unpack_from(buf, 182)[0] > 3:
         return DROP_FIELD
-    msr = np.frombuffer(buf, "<f4", N_JOINTS, 216)  # msrJntPos
-    cmd = np.frombuffer(buf, "<f4", 2 * N_JOINTS, 292)  # cmdJntPos, cmdJntPosFriOffset
-    if not (np.isfinite(msr).all() and np.isfinite(cmd).all() and np.isfinite(p["timestamp"])):
+    msr = _J7.unpack_from(buf, 216)  # msrJntPos
+    cmd = _J14.unpack_from(buf, 292)  # cmdJntPos, cmdJntPosFriOffset
+    if not (math.isfinite(stamp) and all(map(math.isfinite, msr))
+            and all(map(math.isfinite, cmd))):
         return DROP_NONFINITE
-    if np.abs(msr).max() > _MAX_ABS_JOINT or np.abs(cmd).max() > 2 * _MAX_ABS_JOINT:
+    if max(map(abs, msr)) > _MAX_ABS_JOINT or max(map(abs, cmd)) > 2 * _MAX_ABS_JOINT:
         return DROP_IMPLAUSIBLE
     return None
 
@@ -196,15 +204,14 @@ def classify_cmd(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None
     """None if ``buf[:nbytes]`` is a command packet that may be parsed, else the drop reason."""
     if nbytes != CMD_SIZE:
         return DROP_SIZE
-    _, _, size, dgram = header_fields(buf)
+    _, _, size, dgram = _HDR.unpack_from(buf, 0)
     if dgram != CMD_DATAGRAM_ID:
         return DROP_ID
     if size != CMD_SIZE:
         return DROP_PACKET_SIZE
-    p = np.frombuffer(buf, CMD_DTYPE, 1)[0]
-    if int(p["cmdFlags"]) & ~ALL_FLAGS:
+    if _U32.unpack_from(buf, 140)[0] & ~ALL_FLAGS:
         return DROP_FIELD
-    if not np.isfinite(p["jntPos"]).all():
+    if not all(map(math.isfinite, _J7.unpack_from(buf, 144))):
         return DROP_NONFINITE
     return None
 
