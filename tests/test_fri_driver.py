@@ -340,7 +340,8 @@ def test_only_the_configured_krc_is_heard() -> None:
 
 
 def test_wire_faults_are_dropped_and_counted_never_parsed() -> None:
-    faults = KrcFaults(duplicate=0.1, reorder=0.05, corrupt=0.1, drop=0.05, seed=3)
+    faults = KrcFaults(duplicate=0.1, reorder=0.05, corrupt=0.1, drop=0.05, delay=0.05,
+                       delay_cycles=1.5, answer_drop=0.05, seed=3)
     r = Rig(faults=faults)
     try:
         r.robot.open()
@@ -355,6 +356,9 @@ def test_wire_faults_are_dropped_and_counted_never_parsed() -> None:
         assert framing == k["injected"]["corrupt"]
         assert s["received"] == s["packets"] + sum(dropped.values())
         assert k["mirror_errors"] == 0
+        # delayed past the next packet, or an answer lost: the KRC counts those as missed
+        assert k["injected"]["delay"] > 0 and k["injected"]["answer_drop"] > 0
+        assert k["missed"] >= k["injected"]["answer_drop"]
     finally:
         r.close()
 
@@ -481,3 +485,23 @@ def test_open_without_a_krc_says_what_to_check() -> None:
             robot.open()
     finally:
         robot.close()
+
+
+def test_emulated_krc_counts_malformed_answers_and_never_takes_them() -> None:
+    remote = RawRemote(SimWorld(RP, SP, seed=3, noise="none"))
+    try:
+        data, addr = remote.sock.recvfrom(2048)
+        remote.sock.sendto(b"\x00" * 375, addr)
+        bad = wire.new_cmd()
+        bad["datagramId"] = wire.MSR_DATAGRAM_ID
+        remote.sock.sendto(bad.tobytes(), addr)
+        bad = wire.new_cmd()
+        bad["jntPos"] = np.nan
+        remote.sock.sendto(bad.tobytes(), addr)
+        for _ in range(5):
+            remote.step(_mirror)
+        s = remote.krc.stats()
+        assert s["bad_answers"] == {"size": 1, "datagram_id": 1, "nonfinite": 1}
+        assert s["mirror_errors"] == 0
+    finally:
+        remote.close()
