@@ -96,6 +96,11 @@ def test_monitor_command_monitor_with_mirroring_and_bounded_commands(rig: Rig) -
     robot, krc = rig.robot, rig.krc
     st = robot.open()
     assert st.mode is ControlMode.MONITOR and robot.cycle_s == pytest.approx(CYCLE)
+    assert abs(st.host_time - time.monotonic()) < 1.0 and st.power_on and st.error == ""
+    robot.command(st.q_cmd)
+    st2 = robot.read()
+    assert st2.robot_time > st.robot_time  # the KRC's clock
+    assert st2.extra["seq"] != st.extra["seq"] and "answer_rate" in st2.extra
     rig.cycles(40, q=np.full(7, 2.0))  # monitor mode: whatever we ask, the driver mirrors
     assert krc.stats()["state"] == "monitor" and krc.stats()["commands"] == 0
 

@@ -41,7 +41,7 @@ from tactcal.registry import DeviceContext, UrlError, split_url
 from . import handshake as hs
 from . import wire
 
-_INTF_CODES = struct.Struct("<f2H")  # timestamp, state, quality at 140
+_INTF_CODES = struct.Struct("<f2Hf")  # timestamp, state, quality, desiredMsrSampleTime at 140
 _STATS = struct.Struct("<4fI")  # answerRate, latency, jitter, missRate, missCounter at 160
 _ROBOT_CODES = struct.Struct("<3H")  # power, control, error at 180
 _RING = 4096  # samples kept for the latency / cycle statistics
@@ -162,6 +162,7 @@ class FriRobot:
         self._state: RobotState | None = None
         self._msr_seq = 0
         self._fri_state = wire.STATE_OFF
+        self._desired_cycle = 0.0
         self._quality = 0
         self._krl = np.zeros(16, np.int64)
         self._krc_stats = np.zeros(5)
@@ -206,7 +207,7 @@ class FriRobot:
             except _LinkLost:
                 continue
             break
-        ds = float(self._rx.rec["desiredMsrSampleTime"])
+        ds = self._desired_cycle  # the KRC's friOpen cycle decides, not the profile
         if 0.0009 <= ds <= 0.1001:
             self.cycle_s = ds
         self._q_out[:] = st.q_cmd
@@ -395,7 +396,8 @@ class FriRobot:
         self.counts["accepted"] += 1
         seq = wire.header_fields(buf)[0]
         self._last_seq = self._msr_seq = seq
-        stamp, self._fri_state, self._quality = _INTF_CODES.unpack_from(buf, 140)
+        stamp, self._fri_state, self._quality, self._desired_cycle = _INTF_CODES.unpack_from(
+            buf, 140)
         self._power, self._control, self._error = _ROBOT_CODES.unpack_from(buf, 180)
         self._krl[:] = self._v_krl
         ks = self._krc_stats
