@@ -129,6 +129,7 @@ def test_bench_loop_reports_tick_times_and_answers_on_time() -> None:
     rep = json.loads(res.stdout)
     tick = rep["tick"]
     assert tick["n"] == 300 and 0 < tick["median_ms"] <= tick["p99_ms"] <= tick["max_ms"]
+    assert tick["cpu"]["n"] == 300 and tick["ok"] is (tick["p99_ms"] < 0.25)
     live = rep["live"]  # a busy machine may end it early: that is reported, not hidden
     assert live["krc_sent"] > 0 and 0.0 <= live["on_time_share_krc"] <= 1.0
     assert live["krc_errors"] == [] and isinstance(live["ended"], str)

@@ -74,15 +74,19 @@ def _percentiles(x: np.ndarray) -> dict:
             "p99_ms": float(np.percentile(x, 99) * 1e3), "max_ms": float(x.max() * 1e3)}
 
 
-def time_ticks(tick: ControlTick, q0: np.ndarray, n: int, dt: float) -> np.ndarray:
+def time_ticks(tick: ControlTick, q0: np.ndarray, n: int,
+               dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Wall-clock and CPU time of ``n`` ticks (CPU time leaves out preemption by others)."""
     tick.reset(q0)
-    out = np.empty(n)
+    wall, cpu = np.empty(n), np.empty(n)
     q = q0.copy()
     for i in range(n):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         q = tick(i * dt, q, dt)
-        out[i] = time.perf_counter() - t0
-    return out
+        wall[i] = time.perf_counter() - t0
+        cpu[i] = time.thread_time() - c0
+    return wall, cpu
 
 
 def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,  # noqa: ANN001
@@ -185,17 +189,19 @@ def bench_loop(
     gc.collect()
     gc.freeze()
     try:
-        t = time_ticks(tick, q0, ticks, cycle_ms / 1000)
+        t, cpu = time_ticks(tick, q0, ticks, cycle_ms / 1000)
     finally:
         gc.unfreeze()
-    report: dict = {"tick": {**_percentiles(t), "goal_p99_ms": GOAL_TICK_P99_S * 1e3,
+    report: dict = {"load_average": list(os.getloadavg()), "cpus": os.cpu_count(),
+                    "tick": {**_percentiles(t), "cpu": _percentiles(cpu),
+                             "goal_p99_ms": GOAL_TICK_P99_S * 1e3,
                              "ok": bool(np.percentile(t, 99) < GOAL_TICK_P99_S)}}
     if not no_live:
         lv = live(ControlTick(rp, sp, pp), rp, profile, cycle_ms / 1000, duration)
         lv["goal_on_time"] = GOAL_ON_TIME
         lv["ok"] = bool(not lv["ended"] and lv["on_time_share_krc"] >= GOAL_ON_TIME)
         report["live"] = lv
-    report["ok"] = all(part["ok"] for part in report.values() if isinstance(part, dict))
+    report["ok"] = all(report[k]["ok"] for k in ("tick", "live") if k in report)
     if json_out:
         print_json(report)
     else:
@@ -207,9 +213,13 @@ def bench_loop(
 def _print(report: dict) -> None:
     tk = report["tick"]
     t = Table(title="bench loop", show_header=False)
-    t.add_row("tick compute", f"median {tk['median_ms']:.3f} ms, p99 {tk['p99_ms']:.3f} ms, "
+    t.add_row("tick (wall)", f"median {tk['median_ms']:.3f} ms, p99 {tk['p99_ms']:.3f} ms, "
               f"max {tk['max_ms']:.3f} ms over {tk['n']} ticks (goal p99 < "
               f"{tk['goal_p99_ms']:.2f} ms: {'met' if tk['ok'] else 'MISSED'})")
+    c = tk["cpu"]
+    t.add_row("tick (CPU time)", f"median {c['median_ms']:.3f} ms, p99 {c['p99_ms']:.3f} ms, "
+              f"max {c['max_ms']:.3f} ms")
+    t.add_row("machine", f"load average {report['load_average'][0]:.2f} on {report['cpus']} CPUs")
     lv = report.get("live")
     if lv:
         t.add_row("live", f"{lv['cycle_ms']:g} ms cycle for {lv['duration_s']:g} s, "
