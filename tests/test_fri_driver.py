@@ -415,20 +415,24 @@ def test_emulated_krc_rejects_what_a_krc_rejects(bad: str, error: str) -> None:
     try:
         remote.cmd["krl_int"][hs.REQUEST_I] = hs.REQ_COMMAND
 
-        def answer(m: np.ndarray) -> np.ndarray:  # a 0.05 rad jump on entry, if asked for
-            entry_jump = bad == "jump" and int(m["state"]) == wire.STATE_CMD
-            return _mirror(m) + (0.05 if entry_jump else 0.0)
-
-        for _ in range(2000):
-            msr = remote.step(answer)
-            if int(msr["state"]) == wire.STATE_CMD:
-                break
-        assert int(msr["state"]) == wire.STATE_CMD
-        if bad == "fast":
-            remote.step(lambda m: _mirror(m) + 0.05)  # 0.05 rad in 5 ms = 10 rad/s
-        if bad == "flags":
+        def answer(m: np.ndarray) -> np.ndarray:
+            # keep at it until the KRC has taken one answer in command mode (a late one is not
+            # taken), so the outcome does not depend on this machine's timing
+            if int(m["state"]) != wire.STATE_CMD:
+                return _mirror(m)
+            if bad == "jump":
+                return _mirror(m) + 0.05  # 0.05 rad off the KRC's command on entry
+            if remote.krc.stats()["commands"] == 0:
+                return _mirror(m)
+            if bad == "fast":
+                return _mirror(m) + 0.05  # 0.05 rad in one 5 ms cycle = 10 rad/s
             remote.cmd["cmdFlags"] = wire.FLAG_JNTPOS | wire.FLAG_JNTSTIFF
-            remote.step(_mirror)
+            return _mirror(m)
+
+        for _ in range(3000):
+            msr = remote.step(answer)
+            if int(msr["error"]):
+                break
         for _ in range(5):
             msr = remote.step(_mirror)
         s = remote.krc.stats()
