@@ -241,9 +241,6 @@ class PacketBuffer:
         self.mem = memoryview(self.data)
         self.rec = np.ndarray((), dtype, buffer=self.data)
 
-    def payload(self) -> memoryview:
-        return self.mem[: self.dtype.itemsize]
-
 
 def new_cmd() -> np.ndarray:
     """A zeroed command record with its header filled (size and datagram id)."""
@@ -267,11 +264,3 @@ def parse_msr(data: bytes) -> np.ndarray:
     if reason is not None:
         raise ValueError(f"not an FRI measurement packet ({reason})")
     return np.frombuffer(data, MSR_DTYPE, 1)[0].copy()
-
-
-def parse_cmd(data: bytes) -> np.ndarray:
-    """A copy of a command packet as a 0-d record; raises ValueError if it may not be parsed."""
-    reason = classify_cmd(data, len(data))
-    if reason is not None:
-        raise ValueError(f"not an FRI command packet ({reason})")
-    return np.frombuffer(data, CMD_DTYPE, 1)[0].copy()
