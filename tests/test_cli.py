@@ -17,7 +17,8 @@ def tactcal(*args, cwd):
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
     d = tmp_path_factory.mktemp("cal")
-    r = tactcal("calibrate", "--sim", "--seed", "4", "--json", "-o", "tool.yaml", cwd=d)
+    r = tactcal("calibrate", "--sim", "--seed", "4", "--json", "-o", "tool.yaml",
+                "--record", "run.mcap", cwd=d)
     return d, r
 
 
@@ -63,6 +64,35 @@ def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert not list(tmp_path.glob("*.yaml"))
+
+
+def test_replay_gives_the_identical_frame(calibrated):
+    d, r = calibrated
+    live = json.loads(r.stdout)
+    assert live["recording"] == "run.mcap"
+    rr = tactcal("calibrate", "--replay", "run.mcap", "-o", "replayed.yaml", "--json", cwd=d)
+    assert rr.returncode == 0, rr.stderr
+    out = json.loads(rr.stdout)
+    assert out["frame"]["translation_m"] == live["frame"]["translation_m"]
+    assert out["frame"]["quaternion_xyzw"] == live["frame"]["quaternion_xyzw"]
+
+
+def test_truncated_recording_is_one_line_error_or_partial(calibrated):
+    d, _ = calibrated
+    data = (d / "run.mcap").read_bytes()
+    (d / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])
+    r = tactcal("calibrate", "--replay", "cut.mcap", "-o", "cut.yaml", cwd=d)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "cut.mcap" in r.stderr
+    assert not (d / "cut.yaml").exists()
+    r = tactcal("calibrate", "--replay", "cut.mcap", "-o", "cut.yaml", "--partial", cwd=d)
+    assert "Traceback" not in r.stderr
+    assert r.returncode == 0 and (d / "cut.yaml").exists(), r.stderr
+
+
+def test_foreign_file_is_refused(tmp_path):
+    (tmp_path / "x.mcap").write_text("hello, not a recording")
+    r = tactcal("calibrate", "--replay", "x.mcap", cwd=tmp_path)
+    assert r.returncode == 2 and "x.mcap" in r.stderr and "Traceback" not in r.stderr
 
 
 import numpy as np  # noqa: E402  (used by the contract test)

@@ -127,8 +127,12 @@ def bench_accuracy(
                    ", ".join(f"{v:.4f}" for v in TABLE_I[k]), ratio)
     err.print(t2)
     within = all(0.5 <= v <= 2.0 for vs in ratios.values() for v in vs)
-    err.print(f"spread within a factor of two of Table I: {'yes' if within else 'no'}")
+    no_wider = all(v <= 2.0 for vs in ratios.values() for v in vs)
+    err.print(f"spread no wider than twice Table I's: {'yes' if no_wider else 'no'}; "
+              f"within a factor of two either way: {'yes' if within else 'no'} "
+              "(a ratio under 0.5 means ours is tighter than the paper's)")
     if json_out:
         print_json({"realistic": real, "paper": paper, "paper_summary": ours, "table_i": TABLE_I,
-                    "std_ratio": ratios, "passed": passed, "paper_within_factor_two": within})
+                    "std_ratio": ratios, "passed": passed, "paper_within_factor_two": within,
+                    "paper_no_wider_than_two": no_wider})
     raise typer.Exit(0 if passed else 1)

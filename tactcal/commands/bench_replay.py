@@ -110,6 +110,23 @@ def bench_replay(path: Path, reestimate: Callable[[Session], Any] | None = None,
     return out
 
 
+def bench_reestimation(path: Path) -> dict:
+    """Time ``calibrate --replay``'s work end to end on a recorded calibration."""
+    from tactcal.profile import load_procedure, load_robot
+    from tactcal.reestimate import reestimate
+
+    meta = open_session(path).metadata
+    rp = load_robot(meta["robot"]["name"])
+    sp = load_sensor(meta["sensor"]["name"])
+    pp = load_procedure(meta["procedure"]["name"])
+    t0 = time.perf_counter()
+    _, _, info = reestimate(path, rp, sp, pp)
+    dt = time.perf_counter() - t0
+    recorded = open_session(path).duration_s
+    return {"reestimate_s": dt, "recorded_s": recorded, "x_realtime": recorded / dt,
+            "ticks": info["ticks"]}
+
+
 @bench_app.command("replay")
 def replay_command(
     file: Path = typer.Argument(None, help="A recording; without one a synthetic one is made"),
@@ -134,6 +151,11 @@ def replay_command(
     typer.echo(f"replay speed   {r['x_realtime_read']:.0f} x real time reading, "
                f"{r['x_realtime_read_features']:.0f} x with features "
                "(goal with the estimators: >= 100 x)")
+    if timings is None and (open_session(file).metadata or {}).get("procedure"):
+        full = bench_reestimation(file)
+        typer.echo(f"re-estimation  {full['reestimate_s']:.2f} s for the whole session: "
+                   f"{full['x_realtime']:.1f} x real time (read, features, kinematics, "
+                   "estimators, batch refinement)")
     if timings:
         typer.echo(f"recorder.tick  p50 {timings['tick_call_p50_s'] * 1e6:.1f} us, "
                    f"p99 {timings['tick_call_p99_s'] * 1e6:.1f} us, "
