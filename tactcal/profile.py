@@ -175,7 +175,10 @@ class EstimatorParams(_Strict):
     velocity_window: int = Field(10, ge=1)
     max_rounds: int = Field(3, ge=1, le=10)
     settle_rad: float = Field(0.002, gt=0.0, description="rotation change that ends the rounds")
-    min_information: float = Field(1e-6, gt=0.0, description="weakest excitation before a warning")
+    max_excitation_std_m: float = Field(
+        2e-4, gt=0.0, description="warn if the data pin some translation direction worse")
+    max_excitation_std_rad: float = Field(
+        1e-3, gt=0.0, description="warn if the data pin some rotation direction worse")
 
 
 class VerifyParams(_Strict):

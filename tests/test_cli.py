@@ -89,6 +89,21 @@ def test_truncated_recording_is_one_line_error_or_partial(calibrated):
     assert r.returncode == 0 and (d / "cut.yaml").exists(), r.stderr
 
 
+def test_sim_tool_sets_the_truth(calibrated, tmp_path):
+    """--sim-tool FILE: the simulated tool is the file's; the estimate finds it."""
+    from tactcal.frames import exp_so3, make_T
+    from tactcal.toolframe import ToolFrame
+
+    T = make_T(exp_so3([0.3, -2.0, 0.5]), [0.02, -0.04, 0.12])
+    ToolFrame(T=T, parent_frame="lwr_flange").save(tmp_path / "true.yaml")
+    r = tactcal("calibrate", "--sim", "--sim-tool", "true.yaml", "--json", "-o", "est.yaml",
+                "--record", "t.mcap", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert np.allclose(out["truth"]["translation_m"], T[:3, 3], atol=1e-12)
+    assert out["error"]["translation_m"] < 0.5e-3
+
+
 def test_foreign_file_is_refused(tmp_path):
     (tmp_path / "x.mcap").write_text("hello, not a recording")
     r = tactcal("calibrate", "--replay", "x.mcap", cwd=tmp_path)

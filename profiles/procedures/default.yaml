@@ -37,7 +37,8 @@ estimators:
   velocity_window: 10
   max_rounds: 3
   settle_rad: 0.002
-  min_information: 1.0e-6
+  max_excitation_std_m: 2.0e-4     # warn when the data pin a translation direction worse
+  max_excitation_std_rad: 1.0e-3   # ... or a rotation direction
 verify:
   pivot_angle_rad: 0.06
   max_pivot_drift_mm: 1.0

@@ -179,6 +179,12 @@ def _print_summary(result: CalibrationResult, truth: np.ndarray | None, output: 
         err.print(f"error vs truth: refined {e['translation_m'] * 1000:.3f} mm, "
                   f"{np.degrees(e['rotation_rad']):.4f} deg; online (paper) "
                   f"{e_on['translation_m'] * 1000:.3f} mm, {np.degrees(e_on['rotation_rad']):.4f} deg")
+    exc = result.batch.excitation
+    parts = [f"{k} {v['worst_std_translation_m'] * 1000:.3g} mm / "
+             f"{np.degrees(v['worst_std_rotation_rad']):.2g} deg"
+             for k, v in exc.items() if k in ("ep1", "ep2", "ep3", "all")]
+    err.print("excitation (best 1-sigma each primitive's data alone allow in its weakest "
+              "direction): " + "; ".join(parts))
     err.print(f"batch residual {result.batch.rms_m * 1000:.3f} mm rms over "
               f"{result.batch.n_samples} samples; robot moved {result.robot_time_s:.1f} s "
               f"({wall:.1f} s wall)")

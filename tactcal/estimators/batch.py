@@ -77,9 +77,9 @@ def _marginal_info(J: np.ndarray) -> np.ndarray:
 
 def excitation(J: np.ndarray, sigma: float) -> dict:
     """Smallest achievable standard deviations (rad, m) from an information matrix."""
-    info = _marginal_info(J)
-    rot = np.linalg.eigvalsh(info[3:, 3:])
-    tra = np.linalg.eigvalsh(info[:3, :3])
+    info = _marginal_info(J)  # parameter order: rotation (0:3), translation (3:6)
+    rot = np.linalg.eigvalsh(info[:3, :3])
+    tra = np.linalg.eigvalsh(info[3:, 3:])
     # information per unit noise; std of the worst direction if the other block were known
     s2 = sigma * sigma
     worst_rot = float(np.sqrt(s2 / rot[0])) if rot[0] > 1e-300 else float("inf")
@@ -93,7 +93,8 @@ def excitation(J: np.ndarray, sigma: float) -> dict:
 
 def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
            phases: np.ndarray | None = None, loss_scale_m: float = 0.0005,
-           max_samples: int = 6000, min_information: float = 1e-6) -> BatchResult:
+           max_samples: int = 6000, max_std_m: float = 2e-4,
+           max_std_rad: float = 1e-3) -> BatchResult:
     """Refine (R_es, r_es) from N samples: p_e (N,3), R_e (N,3,3), c (N,3)."""
     n = len(c)
     if n < 30:
@@ -136,9 +137,14 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
             exc[str(name)] = excitation(J[rows == name], sigma)
     warnings = []
     tot = exc["all"]
-    if tot["min_info_rotation"] < min_information or tot["min_info_translation"] < min_information:
-        warnings.append("weak excitation: the primitives did not pin every direction of the tool "
-                        f"(condition {tot['condition']:.3g}); repeat EP3 with larger rolls")
+    if tot["worst_std_translation_m"] > max_std_m:
+        warnings.append("weak excitation: the rolls did not pin every direction of the "
+                        f"translation (worst {tot['worst_std_translation_m'] * 1000:.2f} mm); "
+                        "repeat with larger EP3 rolls (ep3.period_s, ep3.amplitude_rad_s)")
+    if tot["worst_std_rotation_rad"] > max_std_rad:
+        warnings.append("weak excitation: the slides did not pin the rotation (worst "
+                        f"{np.degrees(tot['worst_std_rotation_rad']):.3f} deg); repeat with "
+                        "longer EP1/EP2 slides")
     return BatchResult(R_es=R, r_es=th[3:6].copy(), tip_world=th[6:9].copy(), covariance=cov,
                        rms_m=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), n_samples=len(c),
                        residuals_m=np.linalg.norm(res, axis=1), excitation=exc, warnings=warnings)

@@ -242,7 +242,8 @@ class CalibrationEstimator:
         p_e, R_e, c, ph = self.contact_samples()
         try:
             return refine(self.R_es, self.r_es, p_e, R_e, c, phases=ph,
-                          min_information=self.p.min_information)
+                          max_std_m=self.p.max_excitation_std_m,
+                          max_std_rad=self.p.max_excitation_std_rad)
         except ValueError as exc:
             raise EstimationError(f"batch refinement: {exc}") from None
 
