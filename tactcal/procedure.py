@@ -127,6 +127,7 @@ class Calibration:
         gc.collect()
         gc.freeze()  # and no collector pauses over the set-up's objects inside the ticks
         self.sensor.open()
+        self._check_baseline()
         state = self.robot.open()
         self._state = state
         self._t_last = state.host_time
@@ -153,6 +154,17 @@ class Calibration:
         except EstimationError as exc:
             raise SafetyStop(str(exc)) from None
         return self._result(batch)
+
+    def _check_baseline(self) -> None:
+        """A pad pressed while its baseline was taken would hide that contact for the whole run."""
+        baseline = getattr(self.sensor, "baseline", None)
+        if baseline is None:
+            return
+        peak = float(np.max(baseline))
+        if peak > self.sp.max_baseline:
+            raise SafetyStop(f"the pad was loaded while its unloaded baseline was recorded (a taxel "
+                             f"read {peak:.0f}, limit {self.sp.max_baseline:.0f}): lift the tool off "
+                             "the tip (at least 2 cm) and start again")
 
     def _sequence(self) -> None:
         pp = self.pp
@@ -200,7 +212,8 @@ class Calibration:
         self.rec.event(self._t_last, "fault", reason)
         try:
             self.robot.set_mode(ControlMode.MONITOR)
-        except Exception as exc:  # noqa: BLE001 - the stop must go on; the driver holds anyway
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a 2nd Ctrl-C must not
+            # cut the stop short; the driver holds the arm either way
             self.rec.event(self._t_last, "fault", f"while stopping: {exc}")
         self._mode = ControlMode.MONITOR
 

@@ -98,6 +98,7 @@ class SensorProfile(_Strict):
     min_contact_force_n: float = Field(0.1, gt=0.0)
     period_s: float = Field(0.004, ge=0.0005, le=0.1)
     baseline_frames: int = Field(50, ge=1, le=10000)
+    max_baseline: float = Field(800.0, gt=0.0, description="an unloaded taxel reads less than this")
     max_frame_age_s: float = Field(0.05, gt=0.0)
 
     @field_validator("taxel_map")

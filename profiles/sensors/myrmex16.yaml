@@ -12,4 +12,5 @@ region_growth: 1          # taxel rings added around the blob (see tactcal/tacti
 min_contact_force_n: 0.15
 period_s: 0.004           # 250 Hz, as the paper's robot loop
 baseline_frames: 50
+max_baseline: 800         # an unloaded taxel reads well under this; more means the pad is touched
 max_frame_age_s: 0.05

@@ -1,0 +1,110 @@
+"""Every fault ends in a safe stop: monitor mode, holding the measured position, a clear message."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from tactcal.drivers.sim import SimRobot, SimSensor
+
+from tactcal.devices import ControlMode
+from tactcal.errors import SafetyStop
+from tactcal.procedure import Calibration
+from tactcal.sim.world import SimWorld
+
+
+class FaultyRobot(SimRobot):
+    """The simulated arm, with a fault after a number of reads."""
+
+    def __init__(self, *a, after: int, fault: str, **k) -> None:
+        super().__init__(*a, **k)
+        self.after, self.fault, self.reads = after, fault, 0
+
+    def read(self):
+        st = super().read()
+        self.reads += 1
+        if self.reads > self.after:
+            if self.fault == "ctrl-c" and self.reads == self.after + 1:
+                raise KeyboardInterrupt  # one press
+            if self.fault == "left-command":
+                st = dataclasses.replace(st, mode=ControlMode.MONITOR)
+            if self.fault == "drive-error":
+                st = dataclasses.replace(st, error="drive A3: overtemperature")
+        return st
+
+
+class FaultySensor(SimSensor):
+    def __init__(self, *a, after: int, fault: str, **k) -> None:
+        super().__init__(*a, **k)
+        self.after, self.fault, self.calls = after, fault, 0
+
+    def latest(self):
+        fr = super().latest()
+        self.calls += 1
+        if self.calls > self.after:
+            if self.fault == "stale":
+                fr = dataclasses.replace(fr, host_time=fr.host_time - 1.0)
+            if self.fault == "over-force":
+                fr = dataclasses.replace(fr, pressure=fr.pressure * 20)
+        return fr
+
+
+def run(profiles, robot_fault=None, sensor_fault=None, after=1500, world_hook=None):
+    rp, sp, pp = profiles
+    world = SimWorld(rp, sp, seed=1, noise="realistic")
+    if world_hook:
+        world_hook(world)
+    robot = (FaultyRobot(world, rp, 0.004, after=after, fault=robot_fault) if robot_fault
+             else SimRobot(world, rp, 0.004))
+    sensor = (FaultySensor(world, sp, after=after, fault=sensor_fault) if sensor_fault
+              else SimSensor(world, sp))
+    cal = Calibration(robot, sensor, rp, sp, pp)
+    with pytest.raises(SafetyStop) as exc:
+        cal.run()
+    return str(exc.value), world, cal
+
+
+def assert_safe(world, cal):
+    assert world.mode is ControlMode.MONITOR  # the arm holds itself
+    held = world.commanded_q()
+    assert np.max(np.abs(held - world.q)) < 1e-9  # holding where it is: no jump
+
+
+@pytest.mark.parametrize("fault,needle", [
+    ("ctrl-c", "Ctrl-C"), ("left-command", "left command mode"), ("drive-error", "overtemperature"),
+])
+def test_robot_faults_stop_safely(profiles, fault, needle):
+    msg, world, cal = run(profiles, robot_fault=fault)
+    assert needle in msg
+    assert_safe(world, cal)
+
+
+@pytest.mark.parametrize("fault,needle", [("stale", "stale"), ("over-force", "over-force")])
+def test_sensor_faults_stop_safely(profiles, fault, needle):
+    msg, world, cal = run(profiles, sensor_fault=fault)
+    assert needle in msg and "\n" not in msg
+    assert_safe(world, cal)
+
+
+def test_lost_contact_stops_safely(profiles):
+    def move_tip_after(world):
+        step = world.step
+
+        def stepping(dt):
+            step(dt)
+            if world.time > 6.0:  # during EP1: the object is taken away
+                world.tip = world.tip + 0.05 * np.ones(3)
+        world.step = stepping
+    msg, world, cal = run(profiles, world_hook=move_tip_after)
+    assert "contact lost" in msg
+    assert_safe(world, cal)
+
+
+def test_contact_before_start_is_refused(profiles):
+    def tip_on_pad(world):
+        g_T_s = world.arm.fk(world.q) @ world.e_T_s
+        world.tip = (g_T_s @ np.array([0.0, 0.0, -0.001, 1.0]))[:3]  # pressing already
+    msg, world, _ = run(profiles, world_hook=tip_on_pad)
+    assert "baseline" in msg and "lift the tool" in msg
+    assert world.mode is ControlMode.MONITOR
