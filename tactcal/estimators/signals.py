@@ -10,7 +10,7 @@ sample, the centre of the longest window, so the signals stay aligned in time
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import medfilt
+from numpy.lib.stride_tricks import sliding_window_view
 
 
 def log_so3_many(R: np.ndarray) -> np.ndarray:
@@ -35,7 +35,9 @@ def median(x: np.ndarray, window: int) -> np.ndarray:
     w = window if window % 2 == 1 else window + 1
     if w <= 1:
         return x
-    return np.column_stack([medfilt(x[:, j], w) for j in range(x.shape[1])])
+    # zero-padded like scipy's medfilt, but one vectorised call over all columns
+    pad = np.pad(x, ((w // 2, w // 2), (0, 0)))
+    return np.median(sliding_window_view(pad, w, axis=0), axis=-1)
 
 
 def flange_velocity(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, m: int,
