@@ -87,13 +87,14 @@ def dls_velocity(J: np.ndarray, q: np.ndarray, twist: np.ndarray, damping: float
     The redundant direction pulls gently towards ``q_rest`` (the start pose),
     so a long run does not drift towards the joint limits.
     """
-    JJt = J @ J.T + (damping**2) * np.eye(6)
-    dq = J.T @ np.linalg.solve(JJt, twist)
-    if q_rest is not None:
-        # null-space projector of the damped pseudo-inverse
-        N = np.eye(J.shape[1]) - J.T @ np.linalg.solve(JJt, J)
-        dq += N @ (k_rest * (q_rest - q))
-    return dq
+    JJt = J @ J.T
+    JJt.flat[::7] += damping**2
+    if q_rest is None:
+        return J.T @ np.linalg.solve(JJt, twist)
+    # one solve for both the task and the null-space projector of the damped pseudo-inverse
+    z = k_rest * (q_rest - q)
+    sol = np.linalg.solve(JJt, np.column_stack([twist, J @ z]))
+    return J.T @ sol[:, 0] + z - J.T @ sol[:, 1]
 
 
 def bound_command(q_next: np.ndarray, q_prev: np.ndarray, dq_prev: np.ndarray, dt: float,

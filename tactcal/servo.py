@@ -71,7 +71,8 @@ class TactileServo:
         if goal.pivot:
             c = contact.xy if contact.found else np.zeros(2)
             x_c = p_e + R_e @ (r_es + R_es[:, :2] @ c)
-            v -= np.cross(w, x_c - p_e)
+            d = x_c - p_e
+            v -= (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
         lin, ang = np.linalg.norm(v), np.linalg.norm(w)
         if lin > self.robot.max_linear_speed_m_s:
             v *= self.robot.max_linear_speed_m_s / lin
