@@ -5,66 +5,33 @@
     -> rounds of [goto start -> EP1 -> EP2] until the rotation settles
     -> retreat -> batch refinement -> ToolFrame
 
-Each tick: read the robot (this blocks until its next cycle: the robot is the
-clock), take the newest taxel frame, check everything that must stop the run,
-update the estimators, ask the primitive for a servo goal, answer with a
-bounded joint command, and hand the tick to the recorder. Nothing in a tick
-waits on any other I/O.
-
-Every fault (robot fault or mode change, stale frame, over-force, lost
-contact, a primitive overrunning, Ctrl-C) ends in a safe stop: the arm is put
-back to monitor mode holding its measured position, the fault is recorded,
-and :class:`SafetyStop` says what happened and what to do.
+The tick itself (sense, safety checks, servo, command, record) and the safe
+stop on every fault live in :mod:`tactcal.loop`, shared with the
+verification; here the estimator observes every tick and steers the servo
+with its current estimate.
 """
 
 from __future__ import annotations
 
-import gc
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
 from tactcal import __version__
-from tactcal.devices import ControlMode, Robot, RobotState, TactileFrame, TactileSensor
+from tactcal.devices import ControlMode, Robot, TactileSensor
 from tactcal.errors import DeviceError, SafetyStop
 from tactcal.estimators.batch import BatchResult
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.frames import make_T, rotation_angle
 from tactcal.kinematics import ArmModel
-from tactcal.primitives import EP1, EP2, EP3, GotoContact, Hold, Primitive, Retreat, TeachIn, Tick
+from tactcal.loop import QuietReporter, Reporter, TickLoop
+from tactcal.primitives import EP1, EP2, EP3, Hold, Retreat, TeachIn
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
-from tactcal.recording import NullRecorder, Recorder
-from tactcal.servo import TactileServo
-from tactcal.tactile import NO_CONTACT, Contact, FeatureExtractor
+from tactcal.recording import Recorder
+from tactcal.tactile import Contact
 from tactcal.toolframe import ToolFrame
 
-
-class Reporter(Protocol):
-    """Where the procedure tells the operator what it is doing (the CLI: Rich on stderr)."""
-
-    def phase(self, name: str, text: str) -> None: ...
-
-    def progress(self, fraction: float) -> None: ...
-
-    def phase_done(self, name: str, summary: dict) -> None: ...
-
-    def warn(self, text: str) -> None: ...
-
-
-class QuietReporter:
-    def phase(self, name: str, text: str) -> None:
-        pass
-
-    def progress(self, fraction: float) -> None:
-        pass
-
-    def phase_done(self, name: str, summary: dict) -> None:
-        pass
-
-    def warn(self, text: str) -> None:
-        pass
-
+__all__ = ["Calibration", "CalibrationResult", "QuietReporter", "Reporter", "PHASE_TEXT"]
 
 PHASE_TEXT = {
     "teach_in": "Teach-in: guide the tool by hand straight towards the tip until it touches",
@@ -90,63 +57,41 @@ class CalibrationResult:
     estimator: CalibrationEstimator | None = None
 
 
-class Calibration:
+class Calibration(TickLoop):
     """One calibration run over a robot and a sensor."""
+
+    PHASE_TEXT = PHASE_TEXT
+    FAULTS = (DeviceError, EstimationError)
 
     def __init__(self, robot: Robot, sensor: TactileSensor, robot_profile: RobotProfile,
                  sensor_profile: SensorProfile, procedure: ProcedureProfile,
                  recorder: Recorder | None = None, reporter: Reporter | None = None,
                  velocity_noise_m_s: float = 0.0, noise_seed: int = 0,
                  arm: ArmModel | None = None) -> None:
-        self.robot = robot
-        self.sensor = sensor
-        self.rp = robot_profile
-        self.sp = sensor_profile
-        self.pp = procedure
-        self.arm = arm or ArmModel(robot_profile)
-        self.features = FeatureExtractor(sensor_profile)
-        self.servo = TactileServo(self.arm, robot_profile, procedure.servo)
+        super().__init__(robot, sensor, robot_profile, sensor_profile, procedure,
+                         recorder=recorder, reporter=reporter, arm=arm)
         self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
                                         velocity_noise_m_s, noise_seed)
-        self.rec = recorder or NullRecorder()
-        self.out = reporter or QuietReporter()
-        self.phases: list[dict] = []
-        self.warnings: list[str] = []
-        self.ticks = 0
-        self._t0: float | None = None
-        self._t_last = 0.0
-        self._moving_s = 0.0
-        self._mode = ControlMode.MONITOR
-        self._last_contact_t = 0.0
-        self._state: RobotState | None = None
+
+    # ------------------------------------------------------------------ the loop's hooks
+
+    def _begin(self, name: str) -> None:
+        self.est.begin(name)
+
+    def _observe(self, t: float, g_T_e: np.ndarray, contact: Contact) -> None:
+        self.est.observe(t, g_T_e, contact)
+
+    def _end(self) -> dict:
+        return self.est.end()
+
+    def _tool(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.est.R_es, self.est.r_es
 
     # ------------------------------------------------------------------ the run
 
     def run(self) -> CalibrationResult:
-        state = self.robot.open()
-        self._state = state
-        self._t_last = state.host_time
-        self.sensor.open()
-        first = self.sensor.latest()
-        if first is not None and self.features(first.pressure).found:
-            raise SafetyStop("the pad reports a contact before the start: lift the tool off the "
-                             "tip (at least 2 cm) and start again, so the baseline is unloaded")
-        gc.collect()
-        gc.freeze()  # no collector pauses over the set-up's objects inside the ticks
-        try:
-            self._sequence()
-        except KeyboardInterrupt:
-            self._safe_stop("interrupted (Ctrl-C)")
-            raise SafetyStop("interrupted by Ctrl-C: the arm holds its position in monitor mode; "
-                             "the recording is kept") from None
-        except SafetyStop as exc:
-            self._safe_stop(str(exc))
-            raise
-        except (DeviceError, EstimationError) as exc:
-            self._safe_stop(str(exc))
-            raise SafetyStop(f"{exc}. The arm holds its position in monitor mode.") from None
-        finally:
-            gc.unfreeze()
+        self._open()
+        self._execute(self._sequence)
         try:
             batch = self.est.refine()
         except EstimationError as exc:
@@ -179,120 +124,6 @@ class Calibration:
                            f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
         self._run(Retreat())
         self._set_mode(ControlMode.MONITOR)
-
-    def _goto(self, goal: np.ndarray) -> None:
-        p = self.pp.ep2
-        self._run(GotoContact(goal, p.speed_m_s, p.reach_m, p.k_contact))
-
-    def _set_mode(self, mode: ControlMode) -> None:
-        state = self.robot.set_mode(mode)
-        self._mode = mode
-        self._state = state
-        self.servo.reset(state.q)
-
-    def _warn(self, text: str) -> None:
-        self.warnings.append(text)
-        self.out.warn(text)
-        self.rec.event(self._t_last, "warning", text)
-
-    def _safe_stop(self, reason: str) -> None:
-        self.rec.event(self._t_last, "fault", reason)
-        try:
-            self.robot.set_mode(ControlMode.MONITOR)
-        except Exception as exc:  # noqa: BLE001 - the stop must go on; the driver holds anyway
-            self.rec.event(self._t_last, "fault", f"while stopping: {exc}")
-        self._mode = ControlMode.MONITOR
-
-    # ------------------------------------------------------------------ one primitive
-
-    def _run(self, prim: Primitive) -> None:
-        name = prim.name
-        self.out.phase(name, PHASE_TEXT.get(name, name))
-        self.rec.event(self._t_last, "phase_start", name)
-        self.est.begin(name)
-        t_start = self._t_last
-        self._last_contact_t = t_start
-        while True:
-            state, frame, contact, J = self._sense()
-            k = Tick(state.host_time - t_start, self.robot.cycle_s, contact)
-            if contact.found:
-                self._last_contact_t = state.host_time
-            elif prim.needs_contact and state.host_time - self._last_contact_t > self.pp.servo.lost_contact_s:
-                raise SafetyStop(f"contact lost during {name} for more than "
-                                 f"{self.pp.servo.lost_contact_s:.2f} s: the tip left the pad or the "
-                                 "object moved. Check the object is fixed and run again")
-            if k.t > prim.max_s:
-                raise SafetyStop(f"{name} did not finish within {prim.max_s:.0f} s: check the "
-                                 "setup (object fixed, tool rigid in the gripper) and run again")
-            goal = prim.step(k)
-            if goal is None:
-                self._answer(state, frame, None, name)
-                break
-            q = None
-            if self._mode is ControlMode.POSITION:
-                tw = self.servo.twist(self._g_T_e, self.est.R_es, self.est.r_es, contact, goal)
-                q = self.servo.step(J, tw, self.robot.cycle_s)
-                self._moving_s += self.robot.cycle_s
-            elif prim.gravity:
-                self._moving_s += self.robot.cycle_s
-            self._answer(state, frame, q, name)
-            if self.ticks % 25 == 0:
-                self.out.progress(prim.progress(k))
-        summary = self.est.end()
-        summary["duration_s"] = self._t_last - t_start
-        self.phases.append(summary)
-        self.out.phase_done(name, summary)
-        self.rec.event(self._t_last, "phase_end", name, summary)
-
-    def _sense(self) -> tuple[RobotState, TactileFrame | None, Contact, np.ndarray]:
-        state = self.robot.read()
-        self._state = state
-        self._t_last = state.host_time
-        self._check_robot(state)
-        frame = self.sensor.latest()
-        if frame is None:
-            contact = NO_CONTACT
-        else:
-            age = state.host_time - frame.host_time
-            if age > self.sp.max_frame_age_s:
-                raise SafetyStop(f"tactile data is stale ({age * 1000:.0f} ms old, limit "
-                                 f"{self.sp.max_frame_age_s * 1000:.0f} ms): check the sensor's "
-                                 "cable and run `tactcal doctor --sensor URL`")
-            contact = self.features(frame.pressure)
-        if contact.found and contact.force_n > self.pp.servo.max_force_n:
-            raise SafetyStop(f"over-force: {contact.force_n:.2f} N on the pad (limit "
-                             f"{self.pp.servo.max_force_n:.2f} N). Check the tip and the "
-                             "procedure's servo gains")
-        self._g_T_e, J = self.arm.fk_jacobian(state.q)
-        self._g_T_e = self._g_T_e.copy()
-        self.est.observe(state.host_time, self._g_T_e, contact)
-        return state, frame, contact, J
-
-    def _check_robot(self, state: RobotState) -> None:
-        if state.error:
-            raise SafetyStop(f"the robot reports a fault: {state.error}. Clear it on the "
-                             "controller and run again")
-        if not state.power_on and self._mode is not ControlMode.MONITOR:
-            raise SafetyStop("the robot's drives are off: switch them on and run again")
-        if self._mode is ControlMode.POSITION:
-            if state.mode is not ControlMode.POSITION:
-                raise SafetyStop("the robot left command mode: check the controller's messages "
-                                 "(and `tactcal doctor --robot URL`)")
-            if self.servo.q_cmd is not None:
-                err = float(np.max(np.abs(self.servo.q_cmd - state.q)))
-                if err > self.rp.max_tracking_error_rad:
-                    raise SafetyStop(f"the arm lags its command by {err:.3f} rad: something "
-                                     "blocks it; check the cell")
-
-    def _answer(self, state: RobotState, frame: TactileFrame | None, q: np.ndarray | None,
-                phase: str) -> None:
-        if q is None:  # hold: our last command in position mode, else mirror the robot
-            q_out = self.servo.q_cmd if self._mode is ControlMode.POSITION else state.q_cmd
-        else:
-            q_out = q
-        self.robot.command(q_out)
-        self.rec.tick(state, frame, q, phase)
-        self.ticks += 1
 
     # ------------------------------------------------------------------ the result
 

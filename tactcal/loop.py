@@ -1,0 +1,256 @@
+"""The shared control tick of every run on the arm (calibration, verification).
+
+Each tick: read the robot (this blocks until its next cycle: the robot is the
+clock), take the newest taxel frame, check everything that must stop the run,
+hand the sample to the run's observer, ask the primitive for a servo goal,
+answer with a bounded joint command, and hand the tick to the recorder.
+Nothing in a tick waits on any other I/O.
+
+Every fault (robot fault or mode change, stale frame, over-force, lost
+contact, a primitive overrunning, Ctrl-C) ends in a safe stop: the arm is put
+back to monitor mode holding its measured position, the fault is recorded,
+and :class:`SafetyStop` says what happened and what to do.
+
+A run subclasses :class:`TickLoop` and fills in four hooks: ``_begin`` and
+``_end`` (a primitive starts / ends), ``_observe`` (every tick's sample) and
+``_tool`` (the tool frame the servo steers with).
+"""
+
+from __future__ import annotations
+
+import gc
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from tactcal.devices import ControlMode, Robot, RobotState, TactileFrame, TactileSensor
+from tactcal.errors import DeviceError, SafetyStop
+from tactcal.kinematics import ArmModel
+from tactcal.primitives import GotoContact, Primitive, Tick
+from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
+from tactcal.recording import NullRecorder, Recorder
+from tactcal.servo import TactileServo
+from tactcal.tactile import NO_CONTACT, Contact, FeatureExtractor
+
+
+class Reporter(Protocol):
+    """Where a run tells the operator what it is doing (the CLI: Rich on stderr)."""
+
+    def phase(self, name: str, text: str) -> None: ...
+
+    def progress(self, fraction: float) -> None: ...
+
+    def phase_done(self, name: str, summary: dict) -> None: ...
+
+    def warn(self, text: str) -> None: ...
+
+
+class QuietReporter:
+    def phase(self, name: str, text: str) -> None:
+        pass
+
+    def progress(self, fraction: float) -> None:
+        pass
+
+    def phase_done(self, name: str, summary: dict) -> None:
+        pass
+
+    def warn(self, text: str) -> None:
+        pass
+
+
+class TickLoop:
+    """Devices, servo, safety checks and the primitive loop; the run supplies the hooks."""
+
+    PHASE_TEXT: dict[str, str] = {}
+    # faults of the run's own kind that end in a safe stop like a device fault
+    FAULTS: tuple[type[Exception], ...] = (DeviceError,)
+
+    def __init__(self, robot: Robot, sensor: TactileSensor, robot_profile: RobotProfile,
+                 sensor_profile: SensorProfile, procedure: ProcedureProfile,
+                 recorder: Recorder | None = None, reporter: Reporter | None = None,
+                 arm: ArmModel | None = None) -> None:
+        self.robot = robot
+        self.sensor = sensor
+        self.rp = robot_profile
+        self.sp = sensor_profile
+        self.pp = procedure
+        self.arm = arm or ArmModel(robot_profile)
+        self.features = FeatureExtractor(sensor_profile)
+        self.servo = TactileServo(self.arm, robot_profile, procedure.servo)
+        self.rec = recorder or NullRecorder()
+        self.out = reporter or QuietReporter()
+        self.phases: list[dict] = []
+        self.warnings: list[str] = []
+        self.ticks = 0
+        self._t_last = 0.0
+        self._moving_s = 0.0
+        self._mode = ControlMode.MONITOR
+        self._last_contact_t = 0.0
+        self._state: RobotState | None = None
+        self._g_T_e = np.eye(4)
+
+    # ------------------------------------------------------------------ hooks
+
+    def _begin(self, name: str) -> None:
+        """A primitive starts."""
+
+    def _observe(self, t: float, g_T_e: np.ndarray, contact: Contact) -> None:
+        """Every tick's sample: flange pose (measured joints) and contact features."""
+
+    def _end(self) -> dict:
+        """A primitive ended; returns its summary."""
+        return {}
+
+    def _tool(self) -> tuple[np.ndarray, np.ndarray]:
+        """(e_R_s, r_es) the servo steers with."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ the run
+
+    def _open(self) -> None:
+        """Open both devices; refuse to start on a loaded pad (the baseline would be wrong)."""
+        state = self.robot.open()
+        self._state = state
+        self._t_last = state.host_time
+        self.sensor.open()
+        first = self.sensor.latest()
+        if first is not None and self.features(first.pressure).found:
+            raise SafetyStop("the pad reports a contact before the start: lift the tool off the "
+                             "tip (at least 2 cm) and start again, so the baseline is unloaded")
+
+    def _execute(self, sequence: Callable[[], None]) -> None:
+        """Run ``sequence``; any fault or Ctrl-C ends in a safe stop and a :class:`SafetyStop`."""
+        gc.collect()
+        gc.freeze()  # no collector pauses over the set-up's objects inside the ticks
+        try:
+            sequence()
+        except KeyboardInterrupt:
+            self._safe_stop("interrupted (Ctrl-C)")
+            raise SafetyStop("interrupted by Ctrl-C: the arm holds its position in monitor mode; "
+                             "the recording is kept") from None
+        except SafetyStop as exc:
+            self._safe_stop(str(exc))
+            raise
+        except self.FAULTS as exc:
+            self._safe_stop(str(exc))
+            raise SafetyStop(f"{exc}. The arm holds its position in monitor mode.") from None
+        finally:
+            gc.unfreeze()
+
+    def _goto(self, goal: np.ndarray) -> None:
+        p = self.pp.ep2
+        self._run(GotoContact(goal, p.speed_m_s, p.reach_m, p.k_contact))
+
+    def _set_mode(self, mode: ControlMode) -> None:
+        state = self.robot.set_mode(mode)
+        self._mode = mode
+        self._state = state
+        self.servo.reset(state.q)
+
+    def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+        self.out.warn(text)
+        self.rec.event(self._t_last, "warning", text)
+
+    def _safe_stop(self, reason: str) -> None:
+        self.rec.event(self._t_last, "fault", reason)
+        try:
+            self.robot.set_mode(ControlMode.MONITOR)
+        except Exception as exc:  # noqa: BLE001 - the stop must go on; the driver holds anyway
+            self.rec.event(self._t_last, "fault", f"while stopping: {exc}")
+        self._mode = ControlMode.MONITOR
+
+    # ------------------------------------------------------------------ one primitive
+
+    def _run(self, prim: Primitive) -> dict:
+        name = prim.name
+        self.out.phase(name, self.PHASE_TEXT.get(name, name))
+        self.rec.event(self._t_last, "phase_start", name)
+        self._begin(name)
+        t_start = self._t_last
+        self._last_contact_t = t_start
+        while True:
+            state, frame, contact, J = self._sense()
+            k = Tick(state.host_time - t_start, self.robot.cycle_s, contact)
+            if contact.found:
+                self._last_contact_t = state.host_time
+            elif prim.needs_contact and state.host_time - self._last_contact_t > self.pp.servo.lost_contact_s:
+                raise SafetyStop(f"contact lost during {name} for more than "
+                                 f"{self.pp.servo.lost_contact_s:.2f} s: the tip left the pad or the "
+                                 "object moved. Check the object is fixed and run again")
+            if k.t > prim.max_s:
+                raise SafetyStop(f"{name} did not finish within {prim.max_s:.0f} s: check the "
+                                 "setup (object fixed, tool rigid in the gripper) and run again")
+            goal = prim.step(k)
+            if goal is None:
+                self._answer(state, frame, None, name)
+                break
+            q = None
+            if self._mode is ControlMode.POSITION:
+                R_es, r_es = self._tool()
+                tw = self.servo.twist(self._g_T_e, R_es, r_es, contact, goal)
+                q = self.servo.step(J, tw, self.robot.cycle_s)
+                self._moving_s += self.robot.cycle_s
+            elif prim.gravity:
+                self._moving_s += self.robot.cycle_s
+            self._answer(state, frame, q, name)
+            if self.ticks % 25 == 0:
+                self.out.progress(prim.progress(k))
+        summary = self._end()
+        summary["duration_s"] = self._t_last - t_start
+        self.phases.append(summary)
+        self.out.phase_done(name, summary)
+        self.rec.event(self._t_last, "phase_end", name, summary)
+        return summary
+
+    def _sense(self) -> tuple[RobotState, TactileFrame | None, Contact, np.ndarray]:
+        state = self.robot.read()
+        self._state = state
+        self._t_last = state.host_time
+        self._check_robot(state)
+        frame = self.sensor.latest()
+        if frame is None:
+            contact = NO_CONTACT
+        else:
+            age = state.host_time - frame.host_time
+            if age > self.sp.max_frame_age_s:
+                raise SafetyStop(f"tactile data is stale ({age * 1000:.0f} ms old, limit "
+                                 f"{self.sp.max_frame_age_s * 1000:.0f} ms): check the sensor's "
+                                 "cable and run `tactcal doctor --sensor URL`")
+            contact = self.features(frame.pressure)
+        if contact.found and contact.force_n > self.pp.servo.max_force_n:
+            raise SafetyStop(f"over-force: {contact.force_n:.2f} N on the pad (limit "
+                             f"{self.pp.servo.max_force_n:.2f} N). Check the tip and the "
+                             "procedure's servo gains")
+        self._g_T_e, J = self.arm.fk_jacobian(state.q)
+        self._g_T_e = self._g_T_e.copy()
+        self._observe(state.host_time, self._g_T_e, contact)
+        return state, frame, contact, J
+
+    def _check_robot(self, state: RobotState) -> None:
+        if state.error:
+            raise SafetyStop(f"the robot reports a fault: {state.error}. Clear it on the "
+                             "controller and run again")
+        if not state.power_on and self._mode is not ControlMode.MONITOR:
+            raise SafetyStop("the robot's drives are off: switch them on and run again")
+        if self._mode is ControlMode.POSITION:
+            if state.mode is not ControlMode.POSITION:
+                raise SafetyStop("the robot left command mode: check the controller's messages "
+                                 "(and `tactcal doctor --robot URL`)")
+            if self.servo.q_cmd is not None:
+                err = float(np.max(np.abs(self.servo.q_cmd - state.q)))
+                if err > self.rp.max_tracking_error_rad:
+                    raise SafetyStop(f"the arm lags its command by {err:.3f} rad: something "
+                                     "blocks it; check the cell")
+
+    def _answer(self, state: RobotState, frame: TactileFrame | None, q: np.ndarray | None,
+                phase: str) -> None:
+        if q is None:  # hold: our last command in position mode, else mirror the robot
+            q_out = self.servo.q_cmd if self._mode is ControlMode.POSITION else state.q_cmd
+        else:
+            q_out = q
+        self.robot.command(q_out)
+        self.rec.tick(state, frame, q, phase)
+        self.ticks += 1
