@@ -34,7 +34,7 @@ err_console = Console(stderr=True)
 
 def _register() -> None:
     # each module adds its commands to app / bench_app / sim_app
-    from tactcal.commands import calibrate  # noqa: F401
+    from tactcal.commands import calibrate, verify  # noqa: F401
 
 
 def main() -> None:

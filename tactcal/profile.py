@@ -8,6 +8,7 @@ A profile is named either by a built-in name (``lwr4plus``, ``panda``,
 from __future__ import annotations
 
 import importlib.metadata
+import re
 from importlib import resources
 from pathlib import Path
 from typing import Literal
@@ -125,6 +126,8 @@ class SensorProfile(_Strict):
 
 # --------------------------------------------------------------------------- procedure
 
+_AXIS_RE = re.compile(r"^-?[xyz]([+-][xyz])*$")
+
 
 class TeachInParams(_Strict):
     timeout_s: float = Field(60.0, gt=0.0)
@@ -179,11 +182,28 @@ class EstimatorParams(_Strict):
 
 
 class VerifyParams(_Strict):
-    pivot_angle_rad: float = Field(0.06, gt=0.0, le=0.3)
-    max_pivot_drift_mm: float = Field(1.0, gt=0.0)
-    max_tracking_error_mm: float = Field(1.0, gt=0.0)
+    """``tactcal verify``: the tests' motions and the verdict's thresholds (docs/verify.md)."""
+
+    pivot_angle_rad: float = Field(0.2, gt=0.0, le=0.3, description="each pivot turns by +-this")
+    pivot_quarter_s: float = Field(1.0, ge=0.2, description="time for each quarter 0 -> +a -> 0 ...")
+    pivot_axes: list[str] = Field(default=["x", "y", "z"], min_length=1,
+                                  description="tool-frame axes, e.g. x, y, z, x+y, -x+z")
+    hold_s: float = Field(0.3, ge=0.05, description="still time before each pivot and side")
+    filter_samples: int = Field(25, ge=1, le=101, description="median over this many contacts")
+    tracking_speed_m_s: float = Field(0.02, gt=0.0, le=0.05, description="mean speed on a side")
+    max_pivot_drift_mm: float = Field(0.2, gt=0.0)
+    max_tracking_error_mm: float = Field(0.4, gt=0.0)
+    max_chain_error_mm: float = Field(0.25, gt=0.0)
     max_truth_translation_mm: float = Field(1.0, gt=0.0)
     max_truth_rotation_deg: float = Field(0.5, gt=0.0)
+
+    @field_validator("pivot_axes")
+    @classmethod
+    def _axes(cls, v):  # noqa: ANN001 - pydantic validator
+        for name in v:
+            if not _AXIS_RE.match(name):
+                raise ValueError(f"'{name}': an axis is x, y, z or a sum of them such as x+y or -x+z")
+        return v
 
 
 class ProcedureProfile(_Strict):

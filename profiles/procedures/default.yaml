@@ -38,9 +38,15 @@ estimators:
   max_rounds: 3
   settle_rad: 0.002
   min_information: 1.0e-6
-verify:
-  pivot_angle_rad: 0.06
-  max_pivot_drift_mm: 1.0
-  max_tracking_error_mm: 1.0
-  max_truth_translation_mm: 1.0
+verify:                    # tactcal verify (docs/verify.md)
+  pivot_angle_rad: 0.2     # each pivot turns the tool by +- this about the contact point
+  pivot_quarter_s: 1.0     # 0 -> +a, +a -> 0, 0 -> -a, -a -> 0: each at least this long
+  pivot_axes: [x, y, z]    # tool-frame axes (sums such as x+y are diagonals)
+  hold_s: 0.3              # still time before each pivot and each side of the square
+  filter_samples: 25       # running median over the contact positions (0.1 s)
+  tracking_speed_m_s: 0.02 # mean speed along a side of the square
+  max_pivot_drift_mm: 0.2
+  max_tracking_error_mm: 0.4
+  max_chain_error_mm: 0.25
+  max_truth_translation_mm: 1.0   # simulation only: against the true tool
   max_truth_rotation_deg: 0.5

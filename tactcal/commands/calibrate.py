@@ -56,6 +56,8 @@ def calibrate(
     procedure: str = typer.Option("default", "--procedure", help="Procedure profile."),
     overrides: list[str] = typer.Option([], "--set", help="Procedure override KEY=VALUE, "
                                         "e.g. --set estimators.gamma_r=2.0 (repeatable)."),
+    report: Path = typer.Option(None, "--report", help="Write plots and report.md into DIR "
+                                "(--force: into a non-empty DIR)."),
 ) -> None:
     """Calibrate the tactile tool's transform on the flange by touch."""
     if sim and (robot or sensor):
@@ -65,6 +67,10 @@ def calibrate(
     if not sim and (sim_tool or sim_noise != "realistic"):
         raise InputError("--sim-tool and --sim-noise only apply with --sim")
     check_writable(output, force)  # before any motion, not after
+    if report is not None:
+        from tactcal.report import check_report_dir
+
+        check_report_dir(report, force)
     setup = load_profiles(profile, sensor_profile, procedure, overrides)
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
@@ -94,6 +100,11 @@ def calibrate(
     frame.save(output, force=force)
     truth = setup.world.e_T_s if setup.world is not None else None
     _print_summary(result, truth, output, wall)
+    if report is not None:  # after the frame is safe on disk: a plotting failure cannot lose it
+        from tactcal.report import write_calibration_report
+
+        write_calibration_report(result, report, truth=truth, force=force)
+        err.print(f"wrote the report to {report / 'report.md'}")
     if json_out:
         out = {
             "tactcal_version": __version__,
