@@ -45,6 +45,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from tactcal.devices import ControlMode, Robot, TactileSensor
+from tactcal.errors import SafetyStop
 from tactcal.frames import exp_so3, log_so3, rotation_angle
 from tactcal.kinematics import ArmModel
 from tactcal.loop import Reporter, TickLoop
@@ -452,7 +453,14 @@ class Verification(TickLoop):
 
     def run(self) -> VerificationResult:
         self._open()
-        self._execute(self._sequence)
+        try:
+            self._execute(self._sequence)
+        except SafetyStop as exc:
+            if "contact lost" in str(exc) and self._phase in ("goto", "pivot", "track"):
+                # the servo presses along the frame's normal: a frame far off slides off the tip
+                raise SafetyStop(f"{exc}. During verify this usually means the tool frame is far "
+                                 "off (the servo presses along its normal): calibrate again") from None
+            raise
         return self._result()
 
     def _sequence(self) -> None:
