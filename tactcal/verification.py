@@ -116,20 +116,25 @@ class PivotTest(Primitive):
     IK's small errors and the speed limits do not count against the frame);
     the force servo holds the contact along the calibrated normal; nothing
     looks at where the contact goes. Each quarter is a half-cosine in speed,
-    as slow as needed to keep the flange under ``max_speed`` with this lever.
+    as slow as needed to keep the flange under the robot's linear and angular
+    speed limits with this lever.
     """
 
     name = "pivot"
 
     def __init__(self, axes: list[str], R_es: np.ndarray, r_tip: np.ndarray, p: VerifyParams,
-                 pose: Callable[[], np.ndarray], max_speed_m_s: float, k_pose: float = 15.0) -> None:
+                 pose: Callable[[], np.ndarray], max_speed_m_s: float, max_rate_rad_s: float,
+                 k_pose: float = 15.0) -> None:
         self.names = list(axes)
         self.R_es, self.r_tip = R_es, r_tip
         self.axes_s = [axis_vector(a) for a in axes]
         self.pose, self.k = pose, k_pose
         self.angle = p.pivot_angle_rad
+        # the servo clips linear and angular speed separately, which would bend the pivot:
+        # stay at 80 % of both (peak rate of a half-cosine quarter: angle * pi / (2 quarter))
         lever = float(np.linalg.norm(r_tip)) + 0.06  # flange to any point of the pad
-        self.quarter = max(p.pivot_quarter_s, self.angle * np.pi * lever / (2 * 0.8 * max_speed_m_s))
+        peak = min(0.8 * max_speed_m_s / lever, 0.8 * max_rate_rad_s)
+        self.quarter = max(p.pivot_quarter_s, self.angle * np.pi / (2 * peak))
         self.hold = p.hold_s
         self.per_axis = self.hold + 4 * self.quarter
         self.max_s = self.per_axis * len(axes) + 2.0
@@ -472,7 +477,8 @@ class Verification(TickLoop):
         self._goto(np.zeros(2))
         pose = self._pose
         self.pivot = self._run(PivotTest(v.pivot_axes, self.R_es, self._r_pivot, v, pose,
-                                         self.rp.max_linear_speed_m_s))
+                                         self.rp.max_linear_speed_m_s,
+                                         self.rp.max_angular_speed_rad_s))
         goals = [taxel_to_metres(self.sp, col, row) for col, row in pp.ep2.corners_taxel]
         self.tracking = self._run(TrackingTest(goals, self.R_es, v, pose))
         self._run(Retreat())

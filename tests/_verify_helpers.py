@@ -6,8 +6,9 @@ import functools
 import sys
 
 import numpy as np
+from conftest import simulate
 
-from tactcal.procedure import Calibration, CalibrationResult
+from tactcal.procedure import CalibrationResult
 from tactcal.profile import load_procedure, load_robot, load_sensor
 from tactcal.registry import DeviceContext, open_robot, open_sensor
 from tactcal.sim.world import SimWorld
@@ -27,12 +28,7 @@ def sim_devices(seed: int):  # noqa: ANN201
 @functools.cache
 def calibrated(seed: int) -> tuple[CalibrationResult, np.ndarray]:
     """(result, true e_T_s) of ``calibrate --sim --seed SEED``, the same world as the command's."""
-    rp, sp, world, robot, sensor = sim_devices(seed)
-    try:
-        result = Calibration(robot, sensor, rp, sp, load_procedure("default")).run()
-    finally:
-        robot.close()
-        sensor.close()
+    result, world = simulate(seed)
     return result, world.e_T_s.copy()
 
 

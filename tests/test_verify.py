@@ -44,8 +44,10 @@ def test_calibrated_frame_passes_in_process_on_a_second_seed() -> None:
     assert set(v.pivot["drift_mm"]) == {"x", "y", "z"}
 
 
-def test_cli_passes_the_calibrated_frame_with_json(frame_a, capsys) -> None:  # noqa: ANN001
-    code, out, err = run_cli(["verify", frame_a, "--sim", "--seed", str(SEED_A), "--json"], capsys)
+def test_cli_passes_the_calibrated_frame_with_json_and_replays(frame_a, tmp_path, capsys) -> None:  # noqa: ANN001
+    rec = str(tmp_path / "v.mcap")
+    code, out, err = run_cli(["verify", frame_a, "--sim", "--seed", str(SEED_A), "--json",
+                              "--record", rec], capsys)
     assert code == 0, err
     data = json.loads(out)  # one object, nothing else on stdout
     assert data["passed"] is True
@@ -56,6 +58,18 @@ def test_cli_passes_the_calibrated_frame_with_json(frame_a, capsys) -> None:  # 
     assert data["tracking_error_mm"] <= limits["tracking error"]["limit"]
     assert data["truth_error"]["translation_mm"] < 1.0
     assert "PASS" in err
+    # the recording gives the same verdict and numbers offline, the truth from its own channel
+    code, out, err = run_cli(["verify", frame_a, "--replay", rec, "--json"], capsys)
+    assert code == 0, err
+    again = json.loads(out)
+    for key in ("passed", "pivot_drift_mm", "tracking_error_mm", "chain_error_mm", "truth_error",
+                "ticks"):
+        assert again[key] == data[key], key
+    # a recording replays only with the frame that steered it
+    other = ToolFrame(T=_perturbed(calibrated(SEED_A)[0].frame.T, "2mm"), parent_frame="lwr_flange")
+    msg = _one_line_error(*run_cli(["verify", _save(other, tmp_path / "o.yaml"), "--replay", rec],
+                                   capsys))
+    assert "another tool frame" in msg
 
 
 def _perturbed(T: np.ndarray, kind: str) -> np.ndarray:
@@ -91,6 +105,7 @@ def test_cli_exit_code_1_on_a_perturbed_frame(tmp_path, capsys) -> None:  # noqa
     frame = ToolFrame(T=_perturbed(result.frame.T, "2mm-normal"), parent_frame="lwr_flange")
     path = _save(frame, tmp_path / "off.yaml")
     code, out, err = run_cli(["verify", path, "--sim", "--seed", str(SEED_A), "--json",
+                              "--record", str(tmp_path / "off.mcap"),
                               "--set", "verify.max_truth_translation_mm=100"], capsys)
     assert code == 1
     data = json.loads(out)
@@ -146,15 +161,18 @@ def test_missing_file_and_option_conflicts(tmp_path, capsys) -> None:  # noqa: A
     assert "pivot_axes" in msg
 
 
-def test_replay_without_driver_or_file(tmp_path, capsys) -> None:  # noqa: ANN001
+def test_replay_of_a_missing_or_foreign_file(tmp_path, capsys) -> None:  # noqa: ANN001
     import importlib.util
 
     good = _save(ToolFrame(T=np.eye(4), parent_frame="lwr_flange"), tmp_path / "f.yaml")
     msg = _one_line_error(*run_cli(["verify", good, "--replay", str(tmp_path / "s.mcap")], capsys))
     if importlib.util.find_spec("tactcal.drivers.replay") is None:
         assert "replay support is not installed" in msg
-    else:
-        assert "no such file" in msg
+        return
+    assert "no such file" in msg
+    (tmp_path / "x.mcap").write_text("not a recording")
+    assert "not an MCAP file" in _one_line_error(*run_cli(["verify", good, "--replay",
+                                                           str(tmp_path / "x.mcap")], capsys))
 
 
 def test_report_dir_refused_before_any_motion(tmp_path, capsys) -> None:  # noqa: ANN001

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import sys
 import time
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import typer
 from rich.table import Table
 
 from tactcal import __version__
+from tactcal.atomic import check_writable
 from tactcal.cli import app
 from tactcal.commands.common import (
     RichReporter,
@@ -22,6 +24,7 @@ from tactcal.commands.common import (
     sim_world,
 )
 from tactcal.errors import InputError
+from tactcal.kinematics import ArmModel
 from tactcal.recording import NullRecorder
 from tactcal.toolframe import ToolFrame, load
 from tactcal.verification import Verification, VerificationResult
@@ -36,20 +39,72 @@ def check_frame(frame: ToolFrame, setup: Setup, path: Path) -> None:
                          "was calibrated for another robot (or edited); pass the right --profile")
 
 
+class _TicksOnly:
+    """A replay robot whose mode changes and open() do not consume a recorded state.
+
+    The run records one tick per ``read()``; the states that ``open()`` and
+    ``set_mode()`` returned live are not in the recording, so on replay they
+    must not take one, or every tick after them would be shifted.
+    """
+
+    def __init__(self, robot) -> None:  # noqa: ANN001
+        self._robot = robot
+        self.cycle_s = robot.cycle_s
+        self.n_joints = robot.n_joints
+
+    def _current(self):  # noqa: ANN202 - the last state read, or a look at the first one
+        feed = self._robot.feed
+        return feed.first[0] if feed.state is None else feed.state
+
+    def open(self):  # noqa: ANN201
+        return self._current()
+
+    def set_mode(self, mode):  # noqa: ANN001, ANN201
+        return self._current()
+
+    def read(self):  # noqa: ANN201
+        return self._robot.read()
+
+    def command(self, q) -> None:  # noqa: ANN001
+        self._robot.command(q)
+
+    def close(self) -> None:
+        self._robot.close()
+
+    def stats(self) -> dict:
+        return self._robot.stats()
+
+
 def run_verification(frame: ToolFrame, setup: Setup, recorder, reporter) -> VerificationResult:  # noqa: ANN001
+    if setup.devices.get("robot", "").startswith("replay://"):
+        setup.robot = _TicksOnly(setup.robot)
     v = Verification(frame, setup.robot, setup.sensor, setup.robot_profile, setup.sensor_profile,
                      setup.procedure, recorder=recorder, reporter=reporter)
     return v.run()
 
 
-def _replay_urls(replay: Path) -> tuple[str, str]:
+def _replay_source(replay: Path, frame: ToolFrame) -> tuple[str, np.ndarray | None]:
+    """The replay URL of a recorded verify session, and its recorded truth (simulation)."""
     if importlib.util.find_spec("tactcal.drivers.replay") is None:
         raise InputError("--replay: replay support is not installed in this tactcal "
                          "(tactcal.drivers.replay is missing)")
-    if not replay.is_file():
-        raise InputError(f"--replay: {replay}: no such file")
-    url = f"replay://{replay}"
-    return url, url
+    from tactcal.session import open_session
+
+    session = open_session(replay, partial_hint="verify replays whole recordings only")
+    command = session.metadata.get("command")
+    if not (isinstance(command, list) and len(command) > 1 and command[1] == "verify"):
+        what = f"`{' '.join(map(str, command[:2]))}`" if isinstance(command, list) else "another run"
+        raise InputError(f"--replay: {replay} is a recording of {what}, not of `tactcal verify`; "
+                         "verify replays its own sessions (re-estimate a calibration with "
+                         "`tactcal calibrate --replay`)")
+    recorded = session.metadata.get("tool_frame")
+    T = np.asarray(recorded.get("matrix"), float) if isinstance(recorded, dict) else None
+    if T is None or T.shape != (4, 4) or np.max(np.abs(T - frame.T)) > 1e-9:
+        raise InputError(f"--replay: {replay} verified another tool frame than the one given; the "
+                         "recorded motion was steered by that frame: pass its YAML")
+    truth = session.truth()
+    e_T_s = np.asarray(truth[0]["e_T_s"], float) if truth and "e_T_s" in truth[0] else None
+    return f"replay://{replay}", e_T_s
 
 
 @app.command()
@@ -61,7 +116,10 @@ def verify(
     replay: Path = typer.Option(None, "--replay", help="Re-run the checks on a recorded session."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     report: Path = typer.Option(None, "--report", help="Write plots and report.md into DIR."),
-    force: bool = typer.Option(False, "--force", help="Write into a non-empty --report DIR."),
+    record: Path = typer.Option(None, "--record", help="Session recording (.mcap); default: "
+                                "a timestamped file in ./sessions (none with --replay)."),
+    force: bool = typer.Option(False, "--force", help="Replace --record FILE, write into a "
+                               "non-empty --report DIR."),
     seed: int = typer.Option(0, "--seed", help="Simulation: the same world as calibrate --seed."),
     sim_noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
     sim_tool: Path = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML."),
@@ -90,23 +148,27 @@ def verify(
         from tactcal.report import check_report_dir
 
         check_report_dir(report, force)  # before any motion, not after
+    truth = None
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
         robot, sensor = "sim://", "sim://"
+        truth = setup.world.e_T_s
         _warn_other_world(frame, seed, sim_tool)
     elif replay is not None:
-        robot, sensor = _replay_urls(replay)
-    recorder = NullRecorder()
+        robot, truth = _replay_source(replay, frame)
+        sensor = robot
+    recorder = _recorder(record, replay, force, frame, setup, robot, sensor, seed, sim_noise)
     reporter = RichReporter(err)
     t_wall = time.monotonic()
     try:
         open_devices(setup, robot, sensor)
         result = run_verification(frame, setup, recorder, reporter)
     finally:
-        recorder.close()
         setup.close()
+        recorder.close()
+        if recorder.path:
+            err.print(f"recording: {recorder.path}")
     wall = time.monotonic() - t_wall
-    truth = setup.world.e_T_s if setup.world is not None else None
     if truth is not None:
         result.add_truth(truth, setup.procedure.verify)
     _print_verdict(result, tool)
@@ -134,10 +196,34 @@ def verify(
             "ticks": result.ticks,
             "warnings": result.warnings,
             "devices": setup.devices,
+            "recording": recorder.path,
             "report": str(report) if report is not None else None,
         })
     if not result.passed:
         raise typer.Exit(1)
+
+
+def _recorder(record: Path | None, replay: Path | None, force: bool, frame: ToolFrame,  # noqa: ANN202
+              setup: Setup, robot: str, sensor: str, seed: int, sim_noise: str):
+    """The session recording (what ``verify --replay`` reads back); none when replaying."""
+    if replay is not None and record is None:
+        return NullRecorder()
+    from tactcal.session import McapRecorder, default_session_path
+
+    path = record or default_session_path("verify")
+    check_writable(Path(path), force)
+    rec = McapRecorder(path, force=force, joint_names=setup.robot_profile.joints,
+                       flange_pose=ArmModel(setup.robot_profile).fk)
+    rec.metadata({
+        "command": ["tactcal", *sys.argv[1:]], "tactcal_version": __version__,
+        "robot": setup.robot_profile.model_dump(), "sensor": setup.sensor_profile.model_dump(),
+        "procedure": setup.procedure.model_dump(), "devices": {"robot": robot, "sensor": sensor},
+        "simulation": {"seed": seed, "noise": sim_noise} if setup.world is not None else None,
+        "tool_frame": frame.to_dict(),
+    })
+    if setup.world is not None:
+        rec.truth(setup.world.truth())  # its own channel; the checks never read it
+    return rec
 
 
 def _warn_other_world(frame: ToolFrame, seed: int, sim_tool: Path | None) -> None:
