@@ -31,8 +31,11 @@ contact on the pad. Three measures, all in mm:
   neither test above sees) moves it along the normal as the contact crosses
   the pad, a translation error moves it as the tool pivots.
 
-The thresholds are the procedure profile's ``verify`` section. In simulation
-the command adds the error against the true tool (:func:`truth_checks`).
+Both tests steer the flange's pose by feed-forward plus pose feedback from
+the measured joints (never from the contact), so the IK's small errors and
+the speed limits do not count against the frame. The thresholds are the
+procedure profile's ``verify`` section. In simulation the command adds the
+error against the true tool (:meth:`VerificationResult.add_truth`).
 """
 
 from __future__ import annotations
