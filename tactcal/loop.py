@@ -111,19 +111,38 @@ class TickLoop:
 
     def _open(self) -> None:
         """Open both devices; refuse to start on a loaded pad (the baseline would be wrong)."""
-        state = self.robot.open()
-        self._state = state
-        self._t_last = state.host_time
-        self.sensor.open()
-        first = self.sensor.latest()
-        if first is not None and self.features(first.pressure).found:
-            raise SafetyStop("the pad reports a contact before the start: lift the tool off the "
-                             "tip (at least 2 cm) and start again, so the baseline is unloaded")
+        # collect before the robot's link is up: a full collection can stall for 100 ms
+        gc.collect()
+        gc.freeze()  # and no collector pauses over the set-up's objects inside the ticks
+        try:
+            self.sensor.open()
+            self._check_baseline()
+            state = self.robot.open()
+            self._state = state
+            self._t_last = state.host_time
+            first = self.sensor.latest()
+            if first is not None and self.features(first.pressure).found:
+                raise SafetyStop("the pad reports a contact before the start: lift the tool off "
+                                 "the tip (at least 2 cm) and start again, so the baseline is "
+                                 "unloaded")
+        except BaseException:
+            gc.unfreeze()  # _execute will not run to do it
+            raise
+
+    def _check_baseline(self) -> None:
+        """A pad pressed while its baseline was taken would hide that contact for the whole run."""
+        baseline = getattr(self.sensor, "baseline", None)
+        if baseline is None:
+            return
+        peak = float(np.max(baseline))
+        if peak > self.sp.max_baseline:
+            raise SafetyStop(f"the pad was loaded while its unloaded baseline was recorded (a taxel "
+                             f"read {peak:.0f}, limit {self.sp.max_baseline:.0f}): lift the tool off "
+                             "the tip (at least 2 cm) and start again")
 
     def _execute(self, sequence: Callable[[], None]) -> None:
-        """Run ``sequence``; any fault or Ctrl-C ends in a safe stop and a :class:`SafetyStop`."""
-        gc.collect()
-        gc.freeze()  # no collector pauses over the set-up's objects inside the ticks
+        """Run ``sequence`` after :meth:`_open`; any fault or Ctrl-C ends in a safe stop and a
+        :class:`SafetyStop`."""
         try:
             sequence()
         except KeyboardInterrupt:
@@ -158,7 +177,8 @@ class TickLoop:
         self.rec.event(self._t_last, "fault", reason)
         try:
             self.robot.set_mode(ControlMode.MONITOR)
-        except Exception as exc:  # noqa: BLE001 - the stop must go on; the driver holds anyway
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - a 2nd Ctrl-C must not
+            # cut the stop short; the driver holds the arm either way
             self.rec.event(self._t_last, "fault", f"while stopping: {exc}")
         self._mode = ControlMode.MONITOR
 

@@ -99,6 +99,7 @@ class SensorProfile(_Strict):
     min_contact_force_n: float = Field(0.1, gt=0.0)
     period_s: float = Field(0.004, ge=0.0005, le=0.1)
     baseline_frames: int = Field(50, ge=1, le=10000)
+    max_baseline: float = Field(800.0, gt=0.0, description="an unloaded taxel reads less than this")
     max_frame_age_s: float = Field(0.05, gt=0.0)
 
     @field_validator("taxel_map")
@@ -178,7 +179,10 @@ class EstimatorParams(_Strict):
     velocity_window: int = Field(10, ge=1)
     max_rounds: int = Field(3, ge=1, le=10)
     settle_rad: float = Field(0.002, gt=0.0, description="rotation change that ends the rounds")
-    min_information: float = Field(1e-6, gt=0.0, description="weakest excitation before a warning")
+    max_excitation_std_m: float = Field(
+        2e-4, gt=0.0, description="warn if the data pin some translation direction worse")
+    max_excitation_std_rad: float = Field(
+        1e-3, gt=0.0, description="warn if the data pin some rotation direction worse")
 
 
 class VerifyParams(_Strict):

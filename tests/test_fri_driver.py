@@ -96,6 +96,11 @@ def test_monitor_command_monitor_with_mirroring_and_bounded_commands(rig: Rig) -
     robot, krc = rig.robot, rig.krc
     st = robot.open()
     assert st.mode is ControlMode.MONITOR and robot.cycle_s == pytest.approx(CYCLE)
+    assert abs(st.host_time - time.monotonic()) < 1.0 and st.power_on and st.error == ""
+    robot.command(st.q_cmd)
+    st2 = robot.read()
+    assert st2.robot_time > st.robot_time  # the KRC's clock
+    assert st2.extra["seq"] != st.extra["seq"] and "answer_rate" in st2.extra
     rig.cycles(40, q=np.full(7, 2.0))  # monitor mode: whatever we ask, the driver mirrors
     assert krc.stats()["state"] == "monitor" and krc.stats()["commands"] == 0
 
@@ -340,7 +345,8 @@ def test_only_the_configured_krc_is_heard() -> None:
 
 
 def test_wire_faults_are_dropped_and_counted_never_parsed() -> None:
-    faults = KrcFaults(duplicate=0.1, reorder=0.05, corrupt=0.1, drop=0.05, seed=3)
+    faults = KrcFaults(duplicate=0.1, reorder=0.05, corrupt=0.1, drop=0.05, delay=0.05,
+                       delay_cycles=1.5, answer_drop=0.05, seed=3)
     r = Rig(faults=faults)
     try:
         r.robot.open()
@@ -355,6 +361,9 @@ def test_wire_faults_are_dropped_and_counted_never_parsed() -> None:
         assert framing == k["injected"]["corrupt"]
         assert s["received"] == s["packets"] + sum(dropped.values())
         assert k["mirror_errors"] == 0
+        # delayed past the next packet, or an answer lost: the KRC counts those as missed
+        assert k["injected"]["delay"] > 0 and k["injected"]["answer_drop"] > 0
+        assert k["missed"] >= k["injected"]["answer_drop"]
     finally:
         r.close()
 
@@ -406,20 +415,24 @@ def test_emulated_krc_rejects_what_a_krc_rejects(bad: str, error: str) -> None:
     try:
         remote.cmd["krl_int"][hs.REQUEST_I] = hs.REQ_COMMAND
 
-        def answer(m: np.ndarray) -> np.ndarray:  # a 0.05 rad jump on entry, if asked for
-            entry_jump = bad == "jump" and int(m["state"]) == wire.STATE_CMD
-            return _mirror(m) + (0.05 if entry_jump else 0.0)
-
-        for _ in range(2000):
-            msr = remote.step(answer)
-            if int(msr["state"]) == wire.STATE_CMD:
-                break
-        assert int(msr["state"]) == wire.STATE_CMD
-        if bad == "fast":
-            remote.step(lambda m: _mirror(m) + 0.05)  # 0.05 rad in 5 ms = 10 rad/s
-        if bad == "flags":
+        def answer(m: np.ndarray) -> np.ndarray:
+            # keep at it until the KRC has taken one answer in command mode (a late one is not
+            # taken), so the outcome does not depend on this machine's timing
+            if int(m["state"]) != wire.STATE_CMD:
+                return _mirror(m)
+            if bad == "jump":
+                return _mirror(m) + 0.05  # 0.05 rad off the KRC's command on entry
+            if remote.krc.stats()["commands"] == 0:
+                return _mirror(m)
+            if bad == "fast":
+                return _mirror(m) + 0.05  # 0.05 rad in one 5 ms cycle = 10 rad/s
             remote.cmd["cmdFlags"] = wire.FLAG_JNTPOS | wire.FLAG_JNTSTIFF
-            remote.step(_mirror)
+            return _mirror(m)
+
+        for _ in range(3000):
+            msr = remote.step(answer)
+            if int(msr["error"]):
+                break
         for _ in range(5):
             msr = remote.step(_mirror)
         s = remote.krc.stats()
@@ -481,3 +494,23 @@ def test_open_without_a_krc_says_what_to_check() -> None:
             robot.open()
     finally:
         robot.close()
+
+
+def test_emulated_krc_counts_malformed_answers_and_never_takes_them() -> None:
+    remote = RawRemote(SimWorld(RP, SP, seed=3, noise="none"))
+    try:
+        data, addr = remote.sock.recvfrom(2048)
+        remote.sock.sendto(b"\x00" * 375, addr)
+        bad = wire.new_cmd()
+        bad["datagramId"] = wire.MSR_DATAGRAM_ID
+        remote.sock.sendto(bad.tobytes(), addr)
+        bad = wire.new_cmd()
+        bad["jntPos"] = np.nan
+        remote.sock.sendto(bad.tobytes(), addr)
+        for _ in range(5):
+            remote.step(_mirror)
+        s = remote.krc.stats()
+        assert s["bad_answers"] == {"size": 1, "datagram_id": 1, "nonfinite": 1}
+        assert s["mirror_errors"] == 0
+    finally:
+        remote.close()
