@@ -66,14 +66,17 @@ def calibrate(
                               "drivers; runs in real time."),
     partial: bool = typer.Option(False, "--partial", help="With --replay: use the readable part "
                                  "of a damaged recording."),
+    report: Path = typer.Option(None, "--report", help="Write plots and report.md into DIR "
+                                "(--force: into a non-empty DIR)."),
 ) -> None:
     """Calibrate the tactile tool's transform on the flange by touch."""
     if replay is not None:
         if sim or robot or sensor:
             raise InputError("--replay needs no devices: drop --sim/--robot/--sensor")
         check_writable(output, force)
+        _check_report(report, force)
         setup = load_profiles(profile, sensor_profile, procedure, overrides)
-        _replay(setup, replay, partial, output, force, json_out)
+        _replay(setup, replay, partial, output, force, json_out, report)
         return
     if sim and (robot or sensor):
         raise InputError("--sim replaces --robot/--sensor; give one or the other")
@@ -82,6 +85,7 @@ def calibrate(
     if not sim and (sim_tool or sim_noise != "realistic"):
         raise InputError("--sim-tool and --sim-noise only apply with --sim")
     check_writable(output, force)  # before any motion, not after
+    _check_report(report, force)
     setup = load_profiles(profile, sensor_profile, procedure, overrides)
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
@@ -126,6 +130,7 @@ def calibrate(
     frame.save(output, force=force)
     truth = setup.world.e_T_s if setup.world is not None else None
     _print_summary(result, truth, output, wall)
+    _write_report(report, result, truth, force)
     if json_out:
         out = {
             "tactcal_version": __version__,
@@ -191,8 +196,25 @@ def _print_summary(result: CalibrationResult, truth: np.ndarray | None, output: 
     err.print(f"wrote {output}")
 
 
+def _check_report(report: Path | None, force: bool) -> None:
+    if report is not None:
+        from tactcal.report import check_report_dir
+
+        check_report_dir(report, force)
+
+
+def _write_report(report: Path | None, result: CalibrationResult, truth: np.ndarray | None,
+                  force: bool) -> None:
+    """After the frame is safe on disk: a plotting failure cannot lose it."""
+    if report is not None:
+        from tactcal.report import write_calibration_report
+
+        write_calibration_report(result, report, truth=truth, force=force)
+        err.print(f"wrote the report to {report / 'report.md'}")
+
+
 def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
-            json_out: bool) -> None:
+            json_out: bool, report: Path | None = None) -> None:
     from tactcal.reestimate import reestimate
 
     t0 = time.monotonic()
@@ -204,6 +226,12 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
     frame.save(output, force=force)
     truth = np.asarray(info["truth"][0]["e_T_s"]) if info["truth"] else None
     err.print(f"re-estimated from {info['ticks']} recorded ticks in {wall:.1f} s")
+    if report is not None:
+        result = CalibrationResult(frame=frame, online_R_es=est.R_es.copy(),
+                                   online_r_es=est.r_es.copy(), batch=info["batch"], phases=[],
+                                   robot_time_s=0.0, ticks=info["ticks"],
+                                   warnings=list(info["batch"].warnings), estimator=est)
+        _write_report(report, result, truth, force)
     if truth is not None:
         e = pose_error(frame.T, truth)
         err.print(f"error vs recorded truth: {e['translation_m'] * 1000:.3f} mm, "
