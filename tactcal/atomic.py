@@ -27,6 +27,9 @@ def atomic_write(path: Path, data: str | bytes, force: bool = False) -> None:
     mode = "wb" if isinstance(data, bytes) else "w"
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # as open() would: mkstemp makes files 0600
         with os.fdopen(fd, mode) as fh:
             fh.write(data)
             fh.flush()

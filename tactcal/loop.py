@@ -78,7 +78,8 @@ class TickLoop:
         self.pp = procedure
         self.arm = arm or ArmModel(robot_profile)
         self.features = FeatureExtractor(sensor_profile)
-        self.servo = TactileServo(self.arm, robot_profile, procedure.servo)
+        self.servo = TactileServo(self.arm, robot_profile, procedure.servo,
+                                  sensor_profile.compliance_m_per_n)
         self.rec = recorder or NullRecorder()
         self.out = reporter or QuietReporter()
         self.phases: list[dict] = []

@@ -128,30 +128,35 @@ class Calibration(TickLoop):
     # ------------------------------------------------------------------ the result
 
     def _result(self, batch: BatchResult) -> CalibrationResult:
-        T = make_T(batch.R_es, batch.r_es)
         warnings = self.warnings + batch.warnings
         for w in batch.warnings:
             self.out.warn(w)
-        online_T = make_T(self.est.R_es, self.est.r_es)
-        quality = {
-            "batch_rms_residual_m": batch.rms_m,
-            "batch_samples": batch.n_samples,
-            "excitation": batch.excitation,
-            "online_estimate": {"matrix": online_T.tolist()},
-            "online_vs_refined": {
-                "translation_m": float(np.linalg.norm(online_T[:3, 3] - T[:3, 3])),
-                "rotation_rad": rotation_angle(online_T[:3, :3], T[:3, :3]),
-            },
-            "std_translation_m": np.sqrt(np.diag(batch.covariance)[:3]).tolist(),
-            "std_rotation_rad": np.sqrt(np.diag(batch.covariance)[3:]).tolist(),
-            "warnings": warnings,
-        }
-        frame = ToolFrame(T=T, parent_frame=self.rp.flange_link, covariance=batch.covariance,
-                          quality=quality,
-                          provenance={"tactcal_version": __version__, "robot_profile": self.rp.name,
-                                      "sensor_profile": self.sp.name,
-                                      "procedure_profile": self.pp.name})
+        frame = tool_frame(batch, self.est, self.rp.flange_link, warnings,
+                           {"tactcal_version": __version__, "robot_profile": self.rp.name,
+                            "sensor_profile": self.sp.name, "procedure_profile": self.pp.name})
         return CalibrationResult(frame=frame, online_R_es=self.est.R_es.copy(),
                                  online_r_es=self.est.r_es.copy(), batch=batch, phases=self.phases,
                                  robot_time_s=self._moving_s, ticks=self.ticks, warnings=warnings,
                                  estimator=self.est)
+
+
+def tool_frame(batch: BatchResult, est: CalibrationEstimator, parent: str, warnings: list[str],
+               provenance: dict) -> ToolFrame:
+    """The refined frame with its quality figures (live runs and offline re-estimation)."""
+    T = make_T(batch.R_es, batch.r_es)
+    online_T = make_T(est.R_es, est.r_es)
+    quality = {
+        "batch_rms_residual_m": batch.rms_m,
+        "batch_samples": batch.n_samples,
+        "excitation": batch.excitation,
+        "online_estimate": {"matrix": online_T.tolist()},
+        "online_vs_refined": {
+            "translation_m": float(np.linalg.norm(online_T[:3, 3] - T[:3, 3])),
+            "rotation_rad": rotation_angle(online_T[:3, :3], T[:3, :3]),
+        },
+        "std_translation_m": np.sqrt(np.diag(batch.covariance)[:3]).tolist(),
+        "std_rotation_rad": np.sqrt(np.diag(batch.covariance)[3:]).tolist(),
+        "warnings": warnings,
+    }
+    return ToolFrame(T=T, parent_frame=parent, covariance=batch.covariance, quality=quality,
+                     provenance=provenance)

@@ -12,11 +12,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
+from tactcal import __version__
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
-from tactcal.frames import make_T, rotation_angle
 from tactcal.kinematics import ArmModel
+from tactcal.procedure import tool_frame
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.session import SessionEvent, open_session
 from tactcal.tactile import NO_CONTACT, FeatureExtractor
@@ -58,20 +57,10 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
         from tactcal.errors import InputError
 
         raise InputError(f"{path}: {exc}") from None
-    T = make_T(batch.R_es, batch.r_es)
-    online = make_T(est.R_es, est.r_es)
-    quality = {
-        "batch_rms_residual_m": batch.rms_m, "batch_samples": batch.n_samples,
-        "excitation": batch.excitation, "online_estimate": {"matrix": online.tolist()},
-        "online_vs_refined": {"translation_m": float(np.linalg.norm(online[:3, 3] - T[:3, 3])),
-                              "rotation_rad": rotation_angle(online[:3, :3], T[:3, :3])},
-        "std_translation_m": np.sqrt(np.diag(batch.covariance)[:3]).tolist(),
-        "std_rotation_rad": np.sqrt(np.diag(batch.covariance)[3:]).tolist(),
-        "warnings": batch.warnings,
-    }
-    frame = ToolFrame(T=T, parent_frame=rp.flange_link, covariance=batch.covariance,
-                      quality=quality, provenance={"replay": str(path),
-                                                   "session_complete": session.complete})
+    frame = tool_frame(batch, est, rp.flange_link, list(batch.warnings),
+                       {"tactcal_version": __version__, "replay": str(path),
+                        "session_complete": session.complete, "robot_profile": rp.name,
+                        "sensor_profile": sp.name, "procedure_profile": pp.name})
     info = {"ticks": session.n_ticks, "complete": session.complete, "problem": session.problem,
             "truth": session.truth(), "batch": batch}
     return frame, est, info

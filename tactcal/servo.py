@@ -39,8 +39,10 @@ class ServoGoal:
 
 
 class TactileServo:
-    def __init__(self, arm: ArmModel, robot: RobotProfile, params: ServoParams) -> None:
+    def __init__(self, arm: ArmModel, robot: RobotProfile, params: ServoParams,
+                 compliance_m_per_n: float = 0.0) -> None:
         self.arm = arm
+        self.compliance = compliance_m_per_n
         self.robot = robot
         self.p = params
         self.q_cmd: np.ndarray | None = None
@@ -69,8 +71,10 @@ class TactileServo:
             v -= goal.k_c * (R_gs[:, :2] @ (goal.c_goal - contact.xy))
         w = R_e @ goal.w_e
         if goal.pivot:
-            c = contact.xy if contact.found else np.zeros(2)
-            x_c = p_e + R_e @ (r_es + R_es[:, :2] @ c)
+            # the tip sits compliance * f deep in the foam, under the pad's surface
+            c = (np.array([contact.x, contact.y, -self.compliance * contact.force_n])
+                 if contact.found else np.zeros(3))
+            x_c = p_e + R_e @ (r_es + R_es @ c)
             d = x_c - p_e
             v -= (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
         lin, ang = np.linalg.norm(v), np.linalg.norm(w)
