@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from pathlib import Path
@@ -28,20 +29,29 @@ def _contact(text: str | None) -> tuple[float, float] | None:
 
 
 class _WorldStepper:
-    """Advances a stand-alone simulated world in real time (the person guides the arm)."""
+    """Advances a stand-alone simulated world in real time (the person guides the arm).
 
-    def __init__(self, world, dt: float = 0.002) -> None:  # noqa: ANN001
-        self.world, self.dt = world, dt
+    The person starts ``delay_s`` after the stream starts, so a driver records
+    its baseline with the pad unloaded and then sees the contact come.
+    """
+
+    def __init__(self, world, emulator, delay_s: float, dt: float = 0.002) -> None:  # noqa: ANN001
+        self.world, self.emulator, self.delay_s, self.dt = world, emulator, delay_s, dt
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sim-world", daemon=True)
 
     def start(self) -> _WorldStepper:
-        with self.world.lock:
-            self.world.set_mode(ControlMode.GRAVITY)
         self._thread.start()
         return self
 
     def _run(self) -> None:
+        while not self.emulator.streaming:
+            if self._stop.wait(0.01):
+                return
+        if self._stop.wait(self.delay_s):
+            return
+        with self.world.lock:
+            self.world.set_mode(ControlMode.GRAVITY)
         next_t = time.monotonic()
         while not self._stop.is_set():
             with self.world.lock:
@@ -66,8 +76,9 @@ def sim_sensor(
     contact: str = typer.Option("6,-4", help="still pattern: contact centre X,Y in mm, or none"),
     peak: float = typer.Option(900.0, help="still pattern: peak reading above baseline"),
     noise: float = typer.Option(2.0, help="still pattern: taxel noise (sigma, units)"),
-    press_after: float = typer.Option(1.0, help="still pattern: the contact appears this many "
-                                      "seconds after streaming starts (after the baseline)"),
+    press_after: float = typer.Option(1.0, help="the contact appears (still) or the person "
+                                      "starts pushing (world) this many seconds after streaming "
+                                      "starts, i.e. after the driver's baseline"),
     fault: list[str] = typer.Option([], help="fault KIND[:VALUE]@FRAME, repeatable; KIND: garbage,"
                                     " bitflip, truncate, drop, pause, disconnect"),
     fault_rate: float = typer.Option(0.0, help="probability per frame of a random garbage, "
@@ -110,17 +121,17 @@ def sim_sensor(
         from tactcal.sim.world import SimWorld
 
         image = SimWorld(load_robot(robot), profile, seed=seed)
-        stepper = _WorldStepper(image)
     else:
         raise InputError(f"--source '{source}': expected still or world")
+    sys.setswitchinterval(0.0005)  # this process only: keep the emulator's frame timing tight
     emu = start_emulated_sensor(image, period if period is not None else profile.period_s, plan,
                                 profile=profile, type_id=tid)
-    if stepper is not None:
-        stepper.start()
+    if source == "world":
+        stepper = _WorldStepper(image, emu, press_after).start()
     try:
-        print(emu.url, flush=True)
-        if path_file is not None:
+        if path_file is not None:  # before stdout: whoever reads the URL may look here next
             path_file.write_text(emu.url + "\n")
+        print(emu.url, flush=True)
         err.print(f"emulated 16 x 16 module on {emu.path} (profile {profile.name}, source "
                   f"{source}); connect with --sensor {emu.url}; Ctrl-C to stop")
         end = time.monotonic() + duration if duration > 0 else float("inf")
