@@ -8,6 +8,7 @@ failed (verify, doctor), 130 Ctrl-C.
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 import typer
@@ -29,14 +30,19 @@ sim_app = typer.Typer(help="Emulated devices on this machine (KRC over UDP, sens
 app.add_typer(bench_app, name="bench")
 app.add_typer(sim_app, name="sim")
 
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
+
+
+# each module adds its commands to app / bench_app / sim_app when imported
+COMMAND_MODULES = [
+    "calibrate", "doctor", "export_urdf", "sim_krc", "sim_sensor",
+    "bench_accuracy", "bench_loop", "bench_parser", "bench_replay",
+]
 
 
 def _register() -> None:
-    # each module adds its commands to app / bench_app / sim_app
-    import tactcal.commands.bench_parser  # noqa: F401
-    import tactcal.commands.sim_sensor  # noqa: F401
-    from tactcal.commands import calibrate  # noqa: F401
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"tactcal.commands.{name}")
 
 
 def main() -> None:
