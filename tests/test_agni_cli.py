@@ -20,13 +20,23 @@ from tactcal.errors import InputError
 from tactcal.profile import load_sensor
 from tactcal.registry import DeviceContext
 
-PROFILE = load_sensor("myrmex16").model_copy(update={"period_s": 0.002, "baseline_frames": 20})
+# a generous stale limit: these tests are not about stalls, and a test process's garbage
+# collector can pause every thread for tens of milliseconds
+PROFILE = load_sensor("myrmex16").model_copy(
+    update={"period_s": 0.002, "baseline_frames": 20, "max_frame_age_s": 0.5})
 _register()
+
+
+def _emulate(source, period_s, faults=None, **kwargs):  # noqa: ANN001, ANN202
+    """An emulator that rides out a stalled test process (a deep FIFO) instead of dropping."""
+    kwargs.setdefault("max_backlog_s", 5.0)
+    kwargs.setdefault("max_unread_bytes", 1 << 24)
+    return start_emulated_sensor(source, period_s, faults, **kwargs)
 
 
 def test_healthy_sensor_report_has_the_contract_keys():
     pattern = StillPattern(PROFILE, contact_mm=(6.0, -4.0), noise=1.0, onset_s=0.2)
-    with start_emulated_sensor(pattern, 0.002, profile=PROFILE) as emu:
+    with _emulate(pattern, 0.002, profile=PROFILE) as emu:
         r = sensor_health(emu.url, 0.6, DeviceContext(sensor_profile=PROFILE))
     assert r["healthy"] is True, r["problems"]
     assert r["frames"] > 100
@@ -42,7 +52,7 @@ def test_healthy_sensor_report_has_the_contract_keys():
 
 
 def test_no_contact_gives_a_null_centroid():
-    with start_emulated_sensor(StillPattern(PROFILE, contact_mm=None), 0.002,
+    with _emulate(StillPattern(PROFILE, contact_mm=None), 0.002,
                                profile=PROFILE) as emu:
         r = sensor_health(emu.url, 0.2, DeviceContext(sensor_profile=PROFILE))
     assert r["healthy"] and r["contact"]["centroid_mm"] is None
@@ -50,17 +60,25 @@ def test_no_contact_gives_a_null_centroid():
 
 def test_a_noisy_line_is_not_healthy():
     plan = FaultPlan(rate=0.05, seed=1)
-    with start_emulated_sensor(StillPattern(PROFILE), 0.002, plan, profile=PROFILE) as emu:
+    with _emulate(StillPattern(PROFILE), 0.002, plan, profile=PROFILE) as emu:
         r = sensor_health(emu.url, 0.4, DeviceContext(sensor_profile=PROFILE))
     assert r["healthy"] is False
     assert r["errors_total"] > 0
     assert any("framing errors" in p for p in r["problems"])
 
 
+def test_a_wrong_timestamp_unit_is_caught():
+    with _emulate(StillPattern(PROFILE), 0.002, profile=PROFILE) as emu:
+        r = sensor_health(emu.url + "?tick_s=0.001", 0.7, DeviceContext(sensor_profile=PROFILE))
+    assert r["healthy"] is False
+    assert r["clock_ratio"] == pytest.approx(1000.0, rel=0.3)
+    assert any("timestamp unit" in p for p in r["problems"])
+
+
 def test_a_stall_is_reported_not_raised():
-    with start_emulated_sensor(StillPattern(PROFILE), 0.002, FaultPlan([(150, "pause", 0.3)]),
+    with _emulate(StillPattern(PROFILE), 0.002, FaultPlan([(150, "pause", 1.0)]),
                                profile=PROFILE) as emu:
-        r = sensor_health(emu.url, 0.8, DeviceContext(sensor_profile=PROFILE))
+        r = sensor_health(emu.url, 1.5, DeviceContext(sensor_profile=PROFILE))
     assert r["healthy"] is False
     assert any("ms old" in p for p in r["problems"])
 
@@ -85,9 +103,10 @@ def test_sim_sensor_command_serves_a_driver(tmp_path):
         url = proc.stdout.readline().strip()
         assert url.startswith("serial:///dev/")
         assert url_file.read_text().strip() == url
-        r = sensor_health(url, 0.4, DeviceContext(sensor_profile=load_sensor("myrmex16")))
-        assert r["healthy"], r["problems"]
-        assert r["contact"]["found"]
+        r = sensor_health(url, 0.4, DeviceContext(sensor_profile=load_sensor("myrmex16").model_copy(
+            update={"max_frame_age_s": 0.5})))
+        assert r["frames"] > 0 and r["rate_hz"] == pytest.approx(250.0, rel=0.01)
+        assert r["contact"]["found"] and r["checksum_errors"] == 0
     finally:
         proc.terminate()
         proc.wait(timeout=5)

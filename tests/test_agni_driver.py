@@ -16,8 +16,17 @@ from tactcal.profile import load_sensor
 from tactcal.registry import DeviceContext, UrlError
 from tactcal.tactile import FeatureExtractor
 
+# a generous stale limit: a test process's garbage collector can pause every thread for
+# tens of milliseconds; the stall test pauses the device far longer than this
 PROFILE = load_sensor("myrmex16").model_copy(
-    update={"period_s": 0.002, "baseline_frames": 20, "max_frame_age_s": 0.05})
+    update={"period_s": 0.002, "baseline_frames": 20, "max_frame_age_s": 0.3})
+
+
+def _emulate(source, period_s, faults=None, **kwargs):  # noqa: ANN001, ANN202
+    """An emulator that rides out a stalled test process (a deep FIFO) instead of dropping."""
+    kwargs.setdefault("max_backlog_s", 5.0)
+    kwargs.setdefault("max_unread_bytes", 1 << 24)
+    return start_emulated_sensor(source, period_s, faults, **kwargs)
 
 
 def _wait(cond, timeout: float = 3.0) -> bool:  # noqa: ANN001
@@ -36,7 +45,7 @@ def still():
 
 @pytest.fixture
 def emu(still):
-    handle = start_emulated_sensor(still, period_s=0.01, profile=PROFILE)
+    handle = _emulate(still, period_s=0.01, profile=PROFILE)
     yield handle
     handle.stop()
 
@@ -78,7 +87,7 @@ def test_open_configures_period_and_streams(emu, sensor, still):
 
 def test_baseline_is_recorded_unloaded_and_contact_seen_after():
     pattern = StillPattern(PROFILE, contact_mm=(6.0, -4.0), noise=0.0, onset_s=0.3)
-    with start_emulated_sensor(pattern, 0.002, profile=PROFILE) as emu2:
+    with _emulate(pattern, 0.002, profile=PROFILE) as emu2:
         with sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE)) as drv:
             assert np.array_equal(drv.baseline, pattern.unloaded.astype(np.float32))
             assert _wait(lambda: drv.latest().pressure.max() > 100)
@@ -94,14 +103,14 @@ def test_permuted_taxel_map_round_trips_over_the_wire():
     perm = np.random.default_rng(7).permutation(256).tolist()
     profile = PROFILE.model_copy(update={"taxel_map": perm})
     pattern = StillPattern(profile, contact_mm=(-10.0, 12.0), noise=0.0)
-    with start_emulated_sensor(pattern, 0.002, profile=profile) as emu2:
+    with _emulate(pattern, 0.002, profile=profile) as emu2:
         with sensor_from_url(emu2.url, DeviceContext(sensor_profile=profile)) as drv:
             _frames_after(drv, 5)
             assert np.array_equal(drv.latest().raw, pattern.image)
 
 
 def test_a_device_without_a_16x16_module_is_refused(still):
-    with start_emulated_sensor(still, 0.002, profile=PROFILE, data_length=120) as emu2:
+    with _emulate(still, 0.002, profile=PROFILE, data_length=120) as emu2:
         drv = sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE))
         with pytest.raises(DeviceError, match="no 16 x 16 module.*120 bytes"):
             drv.open()
@@ -109,11 +118,11 @@ def test_a_device_without_a_16x16_module_is_refused(still):
 
 def test_the_profile_type_id_is_checked(still):
     profile = PROFILE.model_copy(update={"sensor_type_id": 0x1234})
-    with start_emulated_sensor(still, 0.002, profile=PROFILE, type_id=0x0200) as emu2:
+    with _emulate(still, 0.002, profile=PROFILE, type_id=0x0200) as emu2:
         drv = sensor_from_url(emu2.url, DeviceContext(sensor_profile=profile))
         with pytest.raises(DeviceError, match="of type 0x1234.*type 0x0200"):
             drv.open()
-    with start_emulated_sensor(still, 0.002, profile=profile) as emu3:  # reports 0x1234
+    with _emulate(still, 0.002, profile=profile) as emu3:  # reports 0x1234
         with sensor_from_url(emu3.url, DeviceContext(sensor_profile=profile)) as drv:
             assert drv.sensor.type_id == 0x1234
 
@@ -190,7 +199,7 @@ def test_resynchronises_after_each_fault_and_never_hands_out_a_bad_frame(emu, se
 
 def test_random_fault_stream_keeps_every_good_frame(still):
     plan = FaultPlan(rate=0.05, seed=3)
-    with start_emulated_sensor(still, 0.002, plan, profile=PROFILE) as emu2:
+    with _emulate(still, 0.002, plan, profile=PROFILE) as emu2:
         with sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE)) as drv:
             q = drv.frame_queue()
             _frames_after(drv, 300)
@@ -214,15 +223,15 @@ def test_drop_counting_from_device_timestamps(emu, sensor):
 
 def test_stale_frame_stops_safely_and_recovers(emu, sensor):
     _frames_after(sensor, 5)
-    emu.inject("pause", 0.4)
+    emu.inject("pause", 1.0)
     with pytest.raises(SafetyStop, match="ms old"):
-        end = time.monotonic() + 2.0
+        end = time.monotonic() + 3.0
         while time.monotonic() < end:
             sensor.latest()
             time.sleep(0.005)
     with pytest.raises(SafetyStop):
         sensor.check()
-    assert _wait(lambda: _fresh(sensor), 2.0)
+    assert _wait(lambda: _fresh(sensor), 3.0)
     assert sensor.stats()["dropped"] > 0  # the device clock ran on through the pause
 
 

@@ -53,6 +53,7 @@ STREAM_DIDS = frozenset({P.DID_ERROR, P.DID_DEBUG})  # replies expected while st
 QUEUE_SIZE = 8192  # recorder queue: about 4 s at 1.9 kHz
 _RATE_WINDOW = 1024  # frames in the rate estimate
 _INTERVAL_WINDOW = 64  # frame intervals in the nominal-interval estimate
+_LEARN_INTERVALS = 8  # intervals seen before drops are counted
 
 
 def parse_serial_url(url: str) -> tuple[str, dict[str, str]]:
@@ -152,10 +153,11 @@ class AgniSensor:
         self._last_ts: int | None = None
         self._ticks = 0  # unwrapped device time, ticks since the first frame
         self._intervals: collections.deque = collections.deque(maxlen=_INTERVAL_WINDOW)
-        self._nominal = profile.period_s / tick_s  # ticks per frame, refined from the stream
+        self._nominal = profile.period_s / tick_s  # ticks per frame, learnt from the stream
         self._since_nominal = 0
         self._dev_times: collections.deque = collections.deque(maxlen=_RATE_WINDOW)
         self._host_times: collections.deque = collections.deque(maxlen=_RATE_WINDOW)
+        self._first_times: tuple[int, float] | None = None  # (ticks, host s) of frame 0
         self._base_sum: np.ndarray | None = None
         self._base_n = 0
         self._opened_at = 0.0
@@ -245,6 +247,9 @@ class AgniSensor:
         rate = (len(dev) - 1) / (dev[-1] - dev[0]) if len(dev) > 2 and dev[-1] > dev[0] else 0.0
         host_rate = ((len(host) - 1) / (host[-1] - host[0])
                      if len(host) > 2 and host[-1] > host[0] else 0.0)
+        first = self._first_times
+        host_span = (newest.host_time - first[1]) if first and newest else 0.0
+        dev_span = (newest.device_time - first[0] * self.tick_s) if first and newest else 0.0
         ps = self._parser.stats
         errors = dict(ps.errors)
         errors["device"] = self._device_errors
@@ -254,6 +259,9 @@ class AgniSensor:
             "parsed_frames": ps.data_frames,  # every data frame that passed its checks
             "rate_hz": rate,
             "host_rate_hz": host_rate,
+            # device seconds per host second since the first frame: 1 if tick_s is right
+            "clock_ratio": dev_span / host_span if host_span > 0 else None,
+            "clock_span_s": host_span,
             "period_s": self.profile.period_s,
             "dropped": self._dropped,
             "repeated_timestamps": self._repeated_ts,
@@ -466,6 +474,8 @@ class AgniSensor:
         seq0 = self._frames
         self._frames += n
         self._dev_times.extend(ticks)  # ticks, converted to seconds in stats()
+        if self._first_times is None:
+            self._first_times = (ticks[0], t)
         if n == 1:
             self._host_times.append(t)
         else:
@@ -507,21 +517,25 @@ class AgniSensor:
     def _count_drop(self, delta: int) -> None:
         """Frames missing before one arriving ``delta`` ticks after the previous one.
 
-        The nominal interval is the median of recent regular intervals (the
-        commanded period until there are some), so a device that cannot reach
-        the commanded rate is not counted as dropping frames.
+        The nominal interval is the median of recent regular intervals, learnt
+        from the first frames (the baseline), so neither a device slower than
+        commanded nor a wrong ``tick_s`` reads as a stream of drops.
         """
-        nominal = self._nominal
         if delta == 0:
             self._repeated_ts += 1
             return
+        if len(self._intervals) < _LEARN_INTERVALS:
+            self._intervals.append(delta)
+            if len(self._intervals) == _LEARN_INTERVALS:
+                self._nominal = float(np.median(self._intervals))
+            return
+        nominal = self._nominal
         if delta > 1.5 * nominal:
             self._dropped += round(delta / nominal) - 1
-            if len(self._intervals) >= 8:
-                return
+            return
         self._intervals.append(delta)
         self._since_nominal += 1
-        if self._since_nominal >= 16 and len(self._intervals) >= 8:
+        if self._since_nominal >= 16:
             self._nominal = float(np.median(self._intervals))
             self._since_nominal = 0
 

@@ -43,8 +43,6 @@ DEFAULT_TYPE_ID = 0x0200  # placeholder: the module's registered type id is not 
 DEFAULT_DEVICE_ID = 0x01  # "prototype" in the public device_types.yaml
 FAULT_KINDS = ("garbage", "bitflip", "truncate", "drop", "pause", "disconnect")
 RANDOM_KINDS = ("garbage", "bitflip", "truncate")
-_OUT_LIMIT = 1 << 16  # bytes queued for a host that does not read before frames are dropped
-_CATCH_UP_S = 0.1  # backlog sent back-to-back when the emulator falls behind (a device FIFO)
 
 
 class StillPattern:
@@ -129,7 +127,8 @@ class EmulatedSensor:
     def __init__(self, source, period_s: float = 0.004, faults: FaultPlan | None = None, *,  # noqa: ANN001
                  profile: SensorProfile | None = None, type_id: int | None = None,
                  device_id: int = DEFAULT_DEVICE_ID, serial_number: str = "EMU-TM16-0001",
-                 max_rate_hz: float = MAX_RATE_HZ, data_length: int = DATA_LENGTH) -> None:
+                 max_rate_hz: float = MAX_RATE_HZ, data_length: int = DATA_LENGTH,
+                 max_backlog_s: float = 0.1, max_unread_bytes: int = 1 << 16) -> None:
         self.profile = profile or getattr(source, "profile", None) or load_sensor("myrmex16")
         self._codec = Module16Codec(self.profile)
         if isinstance(source, np.ndarray):
@@ -138,6 +137,10 @@ class EmulatedSensor:
         self.source = source
         self._lock = getattr(source, "lock", None)
         self.min_period_s = 1.0 / max_rate_hz
+        # like a device FIFO: how far the emulator catches up after the host machine stalled
+        # it, and how much the host may leave unread, before frames are lost
+        self.max_backlog_s = max_backlog_s
+        self.max_unread_bytes = max_unread_bytes
         self.period_s = max(period_s, self.min_period_s)
         if type_id is None:
             type_id = self.profile.sensor_type_id if self.profile.sensor_type_id is not None \
@@ -310,7 +313,7 @@ class EmulatedSensor:
         if now < self._next_t:
             return
         due = int((now - self._next_t) / self.period_s) + 1
-        limit = max(1, int(_CATCH_UP_S / self.period_s))
+        limit = max(1, int(self.max_backlog_s / self.period_s))
         if due > limit:  # fell far behind (host machine busy): the device moves on
             skipped = due - limit
             self._frame_index += skipped
@@ -331,7 +334,7 @@ class EmulatedSensor:
             self._drop_left = max(0, self._drop_left - 1)
             self.counts["fault_dropped"] += 1
             return
-        if len(self._out) > _OUT_LIMIT:
+        if len(self._out) > self.max_unread_bytes:
             self.counts["not_read_dropped"] += 1
             return
         img = self._sample()

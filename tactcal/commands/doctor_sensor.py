@@ -11,6 +11,7 @@ unloaded.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import replace
@@ -22,11 +23,12 @@ from rich.table import Table
 from tactcal.devices import TactileSensor, sensor_stats
 from tactcal.errors import DeviceError, SafetyStop
 from tactcal.profile import SensorProfile, load_sensor
-from tactcal.registry import DeviceContext, open_sensor
+from tactcal.registry import DeviceContext, open_sensor, split_url
 from tactcal.tactile import FeatureExtractor
 
 RATE_TOLERANCE = 0.10
-CLOCK_TOLERANCE = 0.05
+CLOCK_TOLERANCE = 0.2  # a wrong timestamp unit is off by 10x or more
+CLOCK_MIN_SPAN_S = 0.5
 MAX_DROP_FRACTION = 0.01
 MAX_ERROR_FRACTION = 0.001
 SATURATED_FRACTION = 0.9  # of full scale, unloaded
@@ -68,6 +70,12 @@ def sensor_health(url: str, duration: float, ctx: DeviceContext | None = None) -
     ctx = ctx or DeviceContext()
     profile = ctx.sensor_profile if ctx.sensor_profile is not None else load_sensor("myrmex16")
     ctx = replace(ctx, sensor_profile=profile)
+    if split_url(url)[0] == "sim" and ctx.world is None:  # doctor brings its own simulated world
+        from tactcal.profile import load_robot
+        from tactcal.sim.world import SimWorld
+
+        robot = ctx.robot_profile if ctx.robot_profile is not None else load_robot("lwr4plus")
+        ctx = replace(ctx, robot_profile=robot, world=SimWorld(robot, profile, seed=0))
     report: dict = {"url": url, "healthy": False, "problems": [], "warnings": [],
                     "profile": profile.name, "duration_s": 0.0}
     sensor = open_sensor(url, ctx)  # bad URL: InputError to the caller
@@ -79,11 +87,15 @@ def sensor_health(url: str, duration: float, ctx: DeviceContext | None = None) -
             sensor.open()
         except DeviceError as exc:
             report["problems"].append(str(exc))
-            report.update(frames=0, rate_hz=0.0, checksum_errors=0, dropped=0,
-                          contact=_contact(extractor, None))
+            report.update(_numbers({}, profile, 0.0), contact=_contact(extractor, None))
+            report.pop("timed")
             return report
         describe = getattr(sensor, "describe", None)
         report["config"] = describe() if callable(describe) else {}
+        # as the procedure does after set-up: a full collection of this process's
+        # objects takes ~0.1 s here, longer than the sensor's stale limit
+        gc.collect()
+        gc.freeze()
         t0 = time.monotonic()
         end = t0 + max(duration, 0.0)
         try:
@@ -100,6 +112,7 @@ def sensor_health(url: str, duration: float, ctx: DeviceContext | None = None) -
         stats = sensor_stats(sensor)
         report["baseline"] = _baseline(sensor, profile)
     finally:
+        gc.unfreeze()
         sensor.close()
     report.update(_numbers(stats, profile, max_age))
     report["contact"] = _contact(extractor, frame.pressure if frame is not None else None)
@@ -110,9 +123,12 @@ def sensor_health(url: str, duration: float, ctx: DeviceContext | None = None) -
 def _numbers(stats: dict, profile: SensorProfile, max_age: float) -> dict:
     errors = dict(stats.get("errors", {}))
     return {
+        "timed": "rate_hz" in stats,  # the driver measures its stream (not the in-process sim)
         "frames": int(stats.get("frames", 0)),
         "rate_hz": round(float(stats.get("rate_hz", 0.0)), 2),
         "host_rate_hz": round(float(stats.get("host_rate_hz", 0.0)), 2),
+        "clock_ratio": stats.get("clock_ratio"),
+        "clock_span_s": stats.get("clock_span_s"),
         "expected_rate_hz": round(1.0 / profile.period_s, 2),
         "dropped": int(stats.get("dropped", 0)),
         "checksum_errors": int(stats.get("checksum_errors", errors.get("checksum", 0))),
@@ -120,7 +136,7 @@ def _numbers(stats: dict, profile: SensorProfile, max_age: float) -> dict:
         "errors_total": int(sum(errors.values())),
         "garbage_bytes": int(stats.get("garbage_bytes", 0)),
         "last_device_error": stats.get("last_device_error", ""),
-        "max_age_s": round(max_age, 4),
+        "max_age_s": round(max_age, 4) if "rate_hz" in stats else None,
         "max_frame_age_s": profile.max_frame_age_s,
     }
 
@@ -131,14 +147,15 @@ def _judge(r: dict, profile: SensorProfile) -> None:
     if frames == 0 and not problems:
         problems.append("no frames arrived")
     expected = r["expected_rate_hz"]
-    if frames and abs(r["rate_hz"] - expected) > RATE_TOLERANCE * expected:
+    if not r.pop("timed", False):
+        warnings.append("this driver does not time its stream: rate and clock not checked")
+    elif frames and abs(r["rate_hz"] - expected) > RATE_TOLERANCE * expected:
         problems.append(f"frame rate {r['rate_hz']:.1f} Hz (device clock), expected "
                         f"{expected:.1f} Hz from the profile's period_s = {profile.period_s} s")
-    host = r["host_rate_hz"]
-    if frames and host > 0 and r["rate_hz"] > 0 \
-            and abs(r["rate_hz"] - host) > CLOCK_TOLERANCE * host:
-        problems.append(f"the device clock says {r['rate_hz']:.1f} Hz but frames arrive at "
-                        f"{host:.1f} Hz: wrong timestamp unit? set ?tick_s=... in the URL")
+    ratio, span = r.get("clock_ratio"), r.get("clock_span_s") or 0.0
+    if ratio is not None and span >= CLOCK_MIN_SPAN_S and abs(ratio - 1.0) > CLOCK_TOLERANCE:
+        problems.append(f"the device clock ran {ratio:.3g} s per host second over {span:.1f} s: "
+                        f"wrong timestamp unit? set ?tick_s=... in the URL")
     total = frames + r["dropped"]
     if total and r["dropped"] > MAX_DROP_FRACTION * total:
         problems.append(f"{r['dropped']} of {total} frames dropped")
