@@ -89,7 +89,7 @@ class StillPattern:
 
 @dataclass
 class FaultPlan:
-    """Faults by frame index (frames counted from power-on), plus random framing faults."""
+    """Faults by frame index (frames sampled since the emulator started), plus random ones."""
 
     events: list[tuple[int, str, float | None]] = field(default_factory=list)
     rate: float = 0.0  # per frame: probability of a random garbage / bitflip / truncate
