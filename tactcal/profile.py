@@ -8,6 +8,7 @@ A profile is named either by a built-in name (``lwr4plus``, ``panda``,
 from __future__ import annotations
 
 import importlib.metadata
+import re
 from importlib import resources
 from pathlib import Path
 from typing import Literal
@@ -98,6 +99,7 @@ class SensorProfile(_Strict):
     min_contact_force_n: float = Field(0.1, gt=0.0)
     period_s: float = Field(0.004, ge=0.0005, le=0.1)
     baseline_frames: int = Field(50, ge=1, le=10000)
+    max_baseline: float = Field(800.0, gt=0.0, description="an unloaded taxel reads less than this")
     max_frame_age_s: float = Field(0.05, gt=0.0)
 
     @field_validator("taxel_map")
@@ -124,6 +126,8 @@ class SensorProfile(_Strict):
 
 
 # --------------------------------------------------------------------------- procedure
+
+_AXIS_RE = re.compile(r"^-?[xyz]([+-][xyz])*$")
 
 
 class TeachInParams(_Strict):
@@ -175,15 +179,35 @@ class EstimatorParams(_Strict):
     velocity_window: int = Field(10, ge=1)
     max_rounds: int = Field(3, ge=1, le=10)
     settle_rad: float = Field(0.002, gt=0.0, description="rotation change that ends the rounds")
-    min_information: float = Field(1e-6, gt=0.0, description="weakest excitation before a warning")
+    max_excitation_std_m: float = Field(
+        2e-4, gt=0.0, description="warn if the data pin some translation direction worse")
+    max_excitation_std_rad: float = Field(
+        1e-3, gt=0.0, description="warn if the data pin some rotation direction worse")
 
 
 class VerifyParams(_Strict):
-    pivot_angle_rad: float = Field(0.06, gt=0.0, le=0.3)
-    max_pivot_drift_mm: float = Field(1.0, gt=0.0)
-    max_tracking_error_mm: float = Field(1.0, gt=0.0)
+    """``tactcal verify``: the tests' motions and the verdict's thresholds (docs/verify.md)."""
+
+    pivot_angle_rad: float = Field(0.2, gt=0.0, le=0.3, description="each pivot turns by +-this")
+    pivot_quarter_s: float = Field(1.0, ge=0.2, description="time for each quarter 0 -> +a -> 0 ...")
+    pivot_axes: list[str] = Field(default=["x", "y", "z"], min_length=1,
+                                  description="tool-frame axes, e.g. x, y, z, x+y, -x+z")
+    hold_s: float = Field(0.3, ge=0.05, description="still time before each pivot and side")
+    filter_samples: int = Field(25, ge=1, le=101, description="median over this many contacts")
+    tracking_speed_m_s: float = Field(0.02, gt=0.0, le=0.05, description="mean speed on a side")
+    max_pivot_drift_mm: float = Field(0.2, gt=0.0)
+    max_tracking_error_mm: float = Field(0.4, gt=0.0)
+    max_chain_error_mm: float = Field(0.25, gt=0.0)
     max_truth_translation_mm: float = Field(1.0, gt=0.0)
     max_truth_rotation_deg: float = Field(0.5, gt=0.0)
+
+    @field_validator("pivot_axes")
+    @classmethod
+    def _axes(cls, v):  # noqa: ANN001 - pydantic validator
+        for name in v:
+            if not _AXIS_RE.match(name):
+                raise ValueError(f"'{name}': an axis is x, y, z or a sum of them such as x+y or -x+z")
+        return v
 
 
 class ProcedureProfile(_Strict):

@@ -61,16 +61,22 @@ def calibrate(
                                 "a timestamped file in ./sessions."),
     replay: Path = typer.Option(None, "--replay", help="Re-run the estimators on a recording, "
                                 "without hardware."),
+    wire: bool = typer.Option(False, "--wire", help="With --sim: go through the emulated KRC "
+                              "(loopback UDP) and the emulated sensor (a pty) with the real "
+                              "drivers; runs in real time."),
     partial: bool = typer.Option(False, "--partial", help="With --replay: use the readable part "
                                  "of a damaged recording."),
+    report: Path = typer.Option(None, "--report", help="Write plots and report.md into DIR "
+                                "(--force: into a non-empty DIR)."),
 ) -> None:
     """Calibrate the tactile tool's transform on the flange by touch."""
     if replay is not None:
         if sim or robot or sensor:
             raise InputError("--replay needs no devices: drop --sim/--robot/--sensor")
         check_writable(output, force)
+        _check_report(report, force)
         setup = load_profiles(profile, sensor_profile, procedure, overrides)
-        _replay(setup, replay, partial, output, force, json_out)
+        _replay(setup, replay, partial, output, force, json_out, report)
         return
     if sim and (robot or sensor):
         raise InputError("--sim replaces --robot/--sensor; give one or the other")
@@ -79,10 +85,13 @@ def calibrate(
     if not sim and (sim_tool or sim_noise != "realistic"):
         raise InputError("--sim-tool and --sim-noise only apply with --sim")
     check_writable(output, force)  # before any motion, not after
+    _check_report(report, force)
     setup = load_profiles(profile, sensor_profile, procedure, overrides)
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
-        robot, sensor = "sim://", "sim://"
+        robot, sensor = _wire_devices(setup) if wire else ("sim://", "sim://")
+    elif wire:
+        raise InputError("--wire only applies with --sim")
     rec_path = record or default_session_path("calibrate")
     check_writable(Path(rec_path), force)
     velocity_noise = 0.001 if sim and sim_noise == "paper" else 0.0
@@ -121,6 +130,7 @@ def calibrate(
     frame.save(output, force=force)
     truth = setup.world.e_T_s if setup.world is not None else None
     _print_summary(result, truth, output, wall)
+    _write_report(report, result, truth, force)
     if json_out:
         out = {
             "tactcal_version": __version__,
@@ -174,14 +184,37 @@ def _print_summary(result: CalibrationResult, truth: np.ndarray | None, output: 
         err.print(f"error vs truth: refined {e['translation_m'] * 1000:.3f} mm, "
                   f"{np.degrees(e['rotation_rad']):.4f} deg; online (paper) "
                   f"{e_on['translation_m'] * 1000:.3f} mm, {np.degrees(e_on['rotation_rad']):.4f} deg")
+    exc = result.batch.excitation
+    parts = [f"{k} {v['worst_std_translation_m'] * 1000:.3g} mm / "
+             f"{np.degrees(v['worst_std_rotation_rad']):.2g} deg"
+             for k, v in exc.items() if k in ("ep1", "ep2", "ep3", "all")]
+    err.print("excitation (best 1-sigma each primitive's data alone allow in its weakest "
+              "direction): " + "; ".join(parts))
     err.print(f"batch residual {result.batch.rms_m * 1000:.3f} mm rms over "
               f"{result.batch.n_samples} samples; robot moved {result.robot_time_s:.1f} s "
               f"({wall:.1f} s wall)")
     err.print(f"wrote {output}")
 
 
+def _check_report(report: Path | None, force: bool) -> None:
+    if report is not None:
+        from tactcal.report import check_report_dir
+
+        check_report_dir(report, force)
+
+
+def _write_report(report: Path | None, result: CalibrationResult, truth: np.ndarray | None,
+                  force: bool) -> None:
+    """After the frame is safe on disk: a plotting failure cannot lose it."""
+    if report is not None:
+        from tactcal.report import write_calibration_report
+
+        write_calibration_report(result, report, truth=truth, force=force)
+        err.print(f"wrote the report to {report / 'report.md'}")
+
+
 def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
-            json_out: bool) -> None:
+            json_out: bool, report: Path | None = None) -> None:
     from tactcal.reestimate import reestimate
 
     t0 = time.monotonic()
@@ -193,6 +226,12 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
     frame.save(output, force=force)
     truth = np.asarray(info["truth"][0]["e_T_s"]) if info["truth"] else None
     err.print(f"re-estimated from {info['ticks']} recorded ticks in {wall:.1f} s")
+    if report is not None:
+        result = CalibrationResult(frame=frame, online_R_es=est.R_es.copy(),
+                                   online_r_es=est.r_es.copy(), batch=info["batch"], phases=[],
+                                   robot_time_s=0.0, ticks=info["ticks"],
+                                   warnings=list(info["batch"].warnings), estimator=est)
+        _write_report(report, result, truth, force)
     if truth is not None:
         e = pose_error(frame.T, truth)
         err.print(f"error vs recorded truth: {e['translation_m'] * 1000:.3f} mm, "
@@ -206,3 +245,21 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
             out["truth"] = pose_json(truth)
             out["error"] = pose_error(frame.T, truth)
         print_json(out)
+
+
+def _wire_devices(setup: Setup) -> tuple[str, str]:
+    """Start the emulated KRC and sensor over the simulated world; their driver URLs."""
+    import socket
+
+    from tactcal.drivers.agni.emulator import start_emulated_sensor
+    from tactcal.drivers.fri.krc_emulator import start_emulated_krc
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port for our driver
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    krc = start_emulated_krc(setup.world, setup.robot_profile.fri_cycle_s,
+                             remote=("127.0.0.1", port), profile=setup.robot_profile)
+    setup.stoppers.append(krc.stop)
+    pad = start_emulated_sensor(setup.world, period_s=setup.sensor_profile.period_s)
+    setup.stoppers.append(pad.stop)
+    return krc.driver_url(), pad.url

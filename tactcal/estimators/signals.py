@@ -10,8 +10,18 @@ sample, the centre of the longest window, so the signals stay aligned in time
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import medfilt
-from scipy.spatial.transform import Rotation
+from numpy.lib.stride_tricks import sliding_window_view
+
+
+def log_so3_many(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors of (N, 3, 3) rotations well below pi (here: within a few ticks)."""
+    tr = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(tr)
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+    s = np.sin(theta)
+    # theta / (2 sin theta) -> 1/2 as theta -> 0 (series, so no 0/0)
+    k = np.where(theta > 1e-6, theta / (2.0 * np.where(s == 0, 1.0, s)), 0.5 + theta**2 / 12.0)
+    return vee * k[:, None]
 
 
 def slope(t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -25,7 +35,9 @@ def median(x: np.ndarray, window: int) -> np.ndarray:
     w = window if window % 2 == 1 else window + 1
     if w <= 1:
         return x
-    return np.column_stack([medfilt(x[:, j], w) for j in range(x.shape[1])])
+    # zero-padded like scipy's medfilt, but one vectorised call over all columns
+    pad = np.pad(x, ((w // 2, w // 2), (0, 0)))
+    return np.median(sliding_window_view(pad, w, axis=0), axis=-1)
 
 
 def flange_velocity(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, m: int,
@@ -34,7 +46,7 @@ def flange_velocity(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, m: int,
     sl = slice(m - half, m + half + 1)
     Rm = R_e[m]
     v_world = slope(t[sl], p_e[sl])
-    phi = Rotation.from_matrix(np.einsum("ji,njk->nik", Rm, R_e[sl])).as_rotvec()  # body frame
+    phi = log_so3_many(np.einsum("ji,njk->nik", Rm, R_e[sl]))  # body-frame rotation vectors
     return Rm.T @ v_world, slope(t[sl], phi)
 
 

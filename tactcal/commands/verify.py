@@ -1,0 +1,256 @@
+"""``tactcal verify``: run checks on the arm that a wrong tool frame cannot pass."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from tactcal import __version__
+from tactcal.atomic import check_writable
+from tactcal.cli import app
+from tactcal.commands.common import (
+    RichReporter,
+    Setup,
+    err,
+    load_profiles,
+    open_devices,
+    print_json,
+    sim_world,
+)
+from tactcal.errors import InputError
+from tactcal.kinematics import ArmModel
+from tactcal.recording import NullRecorder
+from tactcal.toolframe import ToolFrame, load
+from tactcal.verification import Verification, VerificationResult
+
+
+def check_frame(frame: ToolFrame, setup: Setup, path: Path) -> None:
+    """The frame must hang off this robot's flange, or every check would be meaningless."""
+    flange = setup.robot_profile.flange_link
+    if frame.parent_frame != flange:
+        raise InputError(f"{path}: parent_frame is '{frame.parent_frame}', but robot profile "
+                         f"'{setup.robot_profile.name}' has its flange at '{flange}': this frame "
+                         "was calibrated for another robot (or edited); pass the right --profile")
+
+
+class _TicksOnly:
+    """A replay robot whose mode changes and open() do not consume a recorded state.
+
+    The run records one tick per ``read()``; the states that ``open()`` and
+    ``set_mode()`` returned live are not in the recording, so on replay they
+    must not take one, or every tick after them would be shifted.
+    """
+
+    def __init__(self, robot) -> None:  # noqa: ANN001
+        self._robot = robot
+        self.cycle_s = robot.cycle_s
+        self.n_joints = robot.n_joints
+
+    def _current(self):  # noqa: ANN202 - the last state read, or a look at the first one
+        feed = self._robot.feed
+        return feed.first[0] if feed.state is None else feed.state
+
+    def open(self):  # noqa: ANN201
+        return self._current()
+
+    def set_mode(self, mode):  # noqa: ANN001, ANN201
+        return self._current()
+
+    def read(self):  # noqa: ANN201
+        return self._robot.read()
+
+    def command(self, q) -> None:  # noqa: ANN001
+        self._robot.command(q)
+
+    def close(self) -> None:
+        self._robot.close()
+
+    def stats(self) -> dict:
+        return self._robot.stats()
+
+
+def run_verification(frame: ToolFrame, setup: Setup, recorder, reporter) -> VerificationResult:  # noqa: ANN001
+    if setup.devices.get("robot", "").startswith("replay://"):
+        setup.robot = _TicksOnly(setup.robot)
+    v = Verification(frame, setup.robot, setup.sensor, setup.robot_profile, setup.sensor_profile,
+                     setup.procedure, recorder=recorder, reporter=reporter)
+    return v.run()
+
+
+def _replay_source(replay: Path, frame: ToolFrame) -> tuple[str, np.ndarray | None]:
+    """The replay URL of a recorded verify session, and its recorded truth (simulation)."""
+    if importlib.util.find_spec("tactcal.drivers.replay") is None:
+        raise InputError("--replay: replay support is not installed in this tactcal "
+                         "(tactcal.drivers.replay is missing)")
+    from tactcal.session import open_session
+
+    session = open_session(replay, partial_hint="verify replays whole recordings only")
+    command = session.metadata.get("command")
+    if not (isinstance(command, list) and len(command) > 1 and command[1] == "verify"):
+        what = f"`{' '.join(map(str, command[:2]))}`" if isinstance(command, list) else "another run"
+        raise InputError(f"--replay: {replay} is a recording of {what}, not of `tactcal verify`; "
+                         "verify replays its own sessions (re-estimate a calibration with "
+                         "`tactcal calibrate --replay`)")
+    recorded = session.metadata.get("tool_frame")
+    T = np.asarray(recorded.get("matrix"), float) if isinstance(recorded, dict) else None
+    if T is None or T.shape != (4, 4) or np.max(np.abs(T - frame.T)) > 1e-9:
+        raise InputError(f"--replay: {replay} verified another tool frame than the one given; the "
+                         "recorded motion was steered by that frame: pass its YAML")
+    truth = session.truth()
+    e_T_s = np.asarray(truth[0]["e_T_s"], float) if truth and "e_T_s" in truth[0] else None
+    return f"replay://{replay}", e_T_s
+
+
+@app.command()
+def verify(
+    tool: Path = typer.Argument(..., help="Tool-frame YAML to verify (from tactcal calibrate)."),
+    sim: bool = typer.Option(False, "--sim", help="Use the built-in simulated robot and sensor."),
+    robot: str = typer.Option(None, "--robot", help="Robot URL, e.g. fri://0.0.0.0:49938?krc=ADDR"),
+    sensor: str = typer.Option(None, "--sensor", help="Sensor URL, e.g. serial:///dev/ttyACM0"),
+    replay: Path = typer.Option(None, "--replay", help="Re-run the checks on a recorded session."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    report: Path = typer.Option(None, "--report", help="Write plots and report.md into DIR."),
+    record: Path = typer.Option(None, "--record", help="Session recording (.mcap); default: "
+                                "a timestamped file in ./sessions (none with --replay)."),
+    force: bool = typer.Option(False, "--force", help="Replace --record FILE, write into a "
+                               "non-empty --report DIR."),
+    seed: int = typer.Option(0, "--seed", help="Simulation: the same world as calibrate --seed."),
+    sim_noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
+    sim_tool: Path = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML."),
+    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
+    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
+    procedure: str = typer.Option("default", "--procedure", help="Procedure profile."),
+    overrides: list[str] = typer.Option([], "--set", help="Procedure override KEY=VALUE, "
+                                        "e.g. --set verify.max_pivot_drift_mm=0.3 (repeatable)."),
+) -> None:
+    """Check a calibrated tool frame on the arm: pivot, tracking and chain tests.
+
+    Exit 0 when every check passes, 1 when one fails (thresholds: the procedure
+    profile's verify section), 2 bad input, 3 a safe stop.
+    """
+    sources = sum([sim, bool(robot or sensor), replay is not None])
+    if sources != 1:
+        raise InputError("give one of --sim, --robot URL --sensor URL, or --replay FILE")
+    if (robot or sensor) and not (robot and sensor):
+        raise InputError("give both --robot URL and --sensor URL")
+    if not sim and (sim_tool or sim_noise != "realistic"):
+        raise InputError("--sim-tool and --sim-noise only apply with --sim")
+    frame = load(tool)
+    setup = load_profiles(profile, sensor_profile, procedure, overrides)
+    check_frame(frame, setup, tool)
+    if report is not None:
+        from tactcal.report import check_report_dir
+
+        check_report_dir(report, force)  # before any motion, not after
+    truth = None
+    if sim:
+        setup.world = sim_world(setup, seed, sim_noise, sim_tool)
+        robot, sensor = "sim://", "sim://"
+        truth = setup.world.e_T_s
+        _warn_other_world(frame, seed, sim_tool)
+    elif replay is not None:
+        robot, truth = _replay_source(replay, frame)
+        sensor = robot
+    recorder = _recorder(record, replay, force, frame, setup, robot, sensor, seed, sim_noise)
+    reporter = RichReporter(err)
+    t_wall = time.monotonic()
+    try:
+        open_devices(setup, robot, sensor)
+        result = run_verification(frame, setup, recorder, reporter)
+    finally:
+        setup.close()
+        recorder.close()
+        if recorder.path:
+            err.print(f"recording: {recorder.path}")
+    wall = time.monotonic() - t_wall
+    if truth is not None:
+        result.add_truth(truth, setup.procedure.verify)
+    _print_verdict(result, tool)
+    if report is not None:
+        from tactcal.report import write_verification_report
+
+        write_verification_report(result, report, truth=truth, force=force)
+        err.print(f"wrote the report to {report / 'report.md'}")
+    if json_out:
+        print_json({
+            "tactcal_version": __version__,
+            "tool": str(tool),
+            "passed": result.passed,
+            "pivot_drift_mm": result.pivot_drift_mm,
+            "tracking_error_mm": result.tracking_error_mm,
+            "tracking_rms_mm": result.tracking["rms_cross_track_mm"],
+            "chain_error_mm": result.chain_error_mm,
+            "checks": [c.to_dict() for c in result.checks],
+            "pivot": result.pivot,
+            "tracking": result.tracking,
+            "chain": result.chain,
+            "truth_error": result.truth,
+            "robot_time_s": result.robot_time_s,
+            "wall_time_s": wall,
+            "ticks": result.ticks,
+            "warnings": result.warnings,
+            "devices": setup.devices,
+            "recording": recorder.path,
+            "report": str(report) if report is not None else None,
+        })
+    if not result.passed:
+        raise typer.Exit(1)
+
+
+def _recorder(record: Path | None, replay: Path | None, force: bool, frame: ToolFrame,  # noqa: ANN202
+              setup: Setup, robot: str, sensor: str, seed: int, sim_noise: str):
+    """The session recording (what ``verify --replay`` reads back); none when replaying."""
+    if replay is not None and record is None:
+        return NullRecorder()
+    from tactcal.session import McapRecorder, default_session_path
+
+    path = record or default_session_path("verify")
+    check_writable(Path(path), force)
+    rec = McapRecorder(path, force=force, joint_names=setup.robot_profile.joints,
+                       flange_pose=ArmModel(setup.robot_profile).fk)
+    rec.metadata({
+        "command": ["tactcal", *sys.argv[1:]], "tactcal_version": __version__,
+        "robot": setup.robot_profile.model_dump(), "sensor": setup.sensor_profile.model_dump(),
+        "procedure": setup.procedure.model_dump(), "devices": {"robot": robot, "sensor": sensor},
+        "simulation": {"seed": seed, "noise": sim_noise} if setup.world is not None else None,
+        "tool_frame": frame.to_dict(),
+    })
+    if setup.world is not None:
+        rec.truth(setup.world.truth())  # its own channel; the checks never read it
+    return rec
+
+
+def _warn_other_world(frame: ToolFrame, seed: int, sim_tool: Path | None) -> None:
+    """A frame calibrated in another simulated world belongs to another true tool."""
+    sim = frame.provenance.get("simulation") if isinstance(frame.provenance, dict) else None
+    if isinstance(sim, dict) and sim_tool is None and sim.get("sim_tool") is None:
+        other = sim.get("seed")
+        if isinstance(other, int) and other != seed:
+            err.print(f"[yellow]warning:[/] this frame was calibrated in the simulated world of "
+                      f"--seed {other}; verifying with --seed {seed} tests it on another tool")
+
+
+def _print_verdict(result: VerificationResult, tool: Path) -> None:
+    table = Table(title=f"verify {tool}: {'PASS' if result.passed else 'FAIL'}")
+    table.add_column("check")
+    table.add_column("value", justify="right")
+    table.add_column("limit", justify="right")
+    table.add_column("")
+    table.add_column("what it measures")
+    for c in result.checks:
+        table.add_row(c.name, f"{c.value:.3f} {c.unit}", f"{c.limit:.3f} {c.unit}",
+                      "[green]pass[/]" if c.passed else "[bold red]FAIL[/]", c.text)
+    err.print(table)
+    drift = ", ".join(f"{k} {v:.3f}" for k, v in result.pivot.get("drift_mm", {}).items())
+    sides = ", ".join(f"{s['error_mm']:.3f}" for s in result.tracking.get("sides", []))
+    err.print(f"pivot drift per axis (mm): {drift}")
+    err.print(f"tracking error per side (mm): {sides}; cross-track rms "
+              f"{result.tracking.get('rms_cross_track_mm', np.nan):.3f} mm")
+    err.print(f"robot moved {result.robot_time_s:.1f} s; verdict: "
+              f"{'[bold green]PASS[/]' if result.passed else '[bold red]FAIL[/]'}")
