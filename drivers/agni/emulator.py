@@ -129,7 +129,11 @@ class EmulatedSensor:
                  device_id: int = DEFAULT_DEVICE_ID, serial_number: str = "EMU-TM16-0001",
                  max_rate_hz: float = MAX_RATE_HZ, data_length: int = DATA_LENGTH,
                  max_backlog_s: float = 0.1, max_unread_bytes: int = 1 << 16) -> None:
-        self.profile = profile or getattr(source, "profile", None) or load_sensor("myrmex16")
+        if profile is None:  # a pattern's .profile, or the simulated world's .sensor profile
+            profile = next((p for p in (getattr(source, "profile", None),
+                                        getattr(source, "sensor", None))
+                            if isinstance(p, SensorProfile)), None) or load_sensor("myrmex16")
+        self.profile = profile
         self._codec = Module16Codec(self.profile)
         if isinstance(source, np.ndarray):
             image = source.astype(np.uint16)
