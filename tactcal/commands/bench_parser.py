@@ -111,9 +111,12 @@ def bench_parser(
         combined.append({"chunk_bytes": p["chunk_bytes"], "fps": fps,
                          "multiple": fps / SENSOR_RATE_HZ})
     worst = min(c["multiple"] for c in combined)
+    parser_worst = min(p["multiple"] for p in parse)
     result = {"sensor_rate_hz": SENSOR_RATE_HZ, "goal_multiple": GOAL_MULTIPLE,
               "parser": parse, "features": feats, "parser_and_features": combined,
-              "worst_multiple": worst, "meets_goal": worst >= GOAL_MULTIPLE}
+              "worst_multiple": worst, "meets_goal": worst >= GOAL_MULTIPLE,
+              "parser_worst_multiple": parser_worst,
+              "parser_meets_goal": parser_worst >= GOAL_MULTIPLE}
     table = Table(title=f"sensor hot path, {frames} frames of 16 x 16 "
                   f"(x = multiple of {SENSOR_RATE_HZ:.0f} Hz)")
     for col in ("stage", "read size", "frames/s", "x 1.9 kHz"):
@@ -125,7 +128,9 @@ def bench_parser(
     for c in combined:
         table.add_row("both", f"{c['chunk_bytes']} B", f"{c['fps']:,.0f}", f"{c['multiple']:.1f}")
     err.print(table)
-    verdict = "meets" if result["meets_goal"] else "misses"
-    err.print(f"worst case {worst:.1f} x: {verdict} the goal of {GOAL_MULTIPLE:.0f} x")
+    for label, value, ok in (("parser alone", parser_worst, result["parser_meets_goal"]),
+                             ("parser and features", worst, result["meets_goal"])):
+        err.print(f"{label}, worst case {value:.1f} x: {'meets' if ok else 'misses'} the goal "
+                  f"of {GOAL_MULTIPLE:.0f} x")
     if json_out:
         print(json.dumps(result, indent=2))
