@@ -16,7 +16,6 @@ def profiles():
 def simulate(seed: int, noise: str = "realistic", robot: str = "lwr4plus"):
     """Run a whole calibration on the in-process simulation; returns (result, world)."""
     from tactcal.drivers.sim import robot_from_url, sensor_from_url
-
     from tactcal.procedure import Calibration
     from tactcal.registry import DeviceContext
     from tactcal.sim.world import SimWorld

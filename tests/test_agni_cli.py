@@ -11,11 +11,11 @@ import time
 
 import pytest
 from rich.console import Console
-from tactcal.drivers.agni.emulator import FaultPlan, StillPattern, start_emulated_sensor
 from typer.testing import CliRunner
 
 from tactcal.cli import _register, app
 from tactcal.commands.doctor_sensor import print_sensor_report, sensor_health
+from tactcal.drivers.agni.emulator import FaultPlan, StillPattern, start_emulated_sensor
 from tactcal.errors import InputError
 from tactcal.profile import load_sensor
 from tactcal.registry import DeviceContext

@@ -7,10 +7,10 @@ import time
 
 import numpy as np
 import pytest
-from tactcal.drivers.agni.driver import AgniSensor, parse_serial_url, sensor_from_url
-from tactcal.drivers.agni.emulator import FaultPlan, StillPattern, start_emulated_sensor
 
 from tactcal.devices import TactileSensor
+from tactcal.drivers.agni.driver import AgniSensor, parse_serial_url, sensor_from_url
+from tactcal.drivers.agni.emulator import FaultPlan, StillPattern, start_emulated_sensor
 from tactcal.errors import DeviceError, InputError, SafetyStop
 from tactcal.profile import load_sensor
 from tactcal.registry import DeviceContext, UrlError

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tactcal.drivers.agni.module16 import DATA_LENGTH, Module16Codec
 
+from tactcal.drivers.agni.module16 import DATA_LENGTH, Module16Codec
 from tactcal.profile import load_sensor
 
 PROFILE = load_sensor("myrmex16")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from tactcal.drivers.agni import protocol as P
 from tactcal.drivers.agni.module16 import DATA_LENGTH, Module16Codec
-
 from tactcal.profile import load_sensor
 
 PROFILE = load_sensor("myrmex16")

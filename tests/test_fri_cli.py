@@ -8,10 +8,10 @@ import sys
 import types
 
 import pytest
-from tactcal.drivers.fri.krc_emulator import start_emulated_krc
 from typer.testing import CliRunner
 
 from tactcal.cli import _register, app
+from tactcal.drivers.fri.krc_emulator import start_emulated_krc
 from tactcal.errors import InputError
 from tactcal.profile import load_robot, load_sensor
 from tactcal.sim.world import SimWorld

@@ -6,9 +6,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-from tactcal.drivers.sim import SimRobot, SimSensor
 
 from tactcal.devices import ControlMode
+from tactcal.drivers.sim import SimRobot, SimSensor
 from tactcal.errors import SafetyStop
 from tactcal.procedure import Calibration
 from tactcal.sim.world import SimWorld
