@@ -96,6 +96,10 @@ class SensorProfile(_Strict):
     )
     contact_threshold: float = Field(20.0, gt=0.0, description="taxel value (above baseline)")
     region_growth: int = Field(1, ge=0, le=4, description="rings of taxels added to the region")
+    centroid_bias_m: float = Field(
+        1e-4, ge=0.0, description="1-sigma bias of the centroid that averaging does not remove")
+    compliance_rel_error: float = Field(0.1, ge=0.0, le=1.0,
+                                        description="relative uncertainty of compliance_m_per_n")
     min_contact_force_n: float = Field(0.1, gt=0.0)
     period_s: float = Field(0.004, ge=0.0005, le=0.1)
     baseline_frames: int = Field(50, ge=1, le=10000)

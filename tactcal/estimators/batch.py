@@ -68,6 +68,20 @@ def _jacobian(theta: np.ndarray, R0: np.ndarray, p_e: np.ndarray, R_e: np.ndarra
     return J.reshape(n * 3, 9)
 
 
+def _sandwich(J: np.ndarray, res: np.ndarray, block: int) -> np.ndarray:
+    """Cluster-robust covariance of a least-squares fit, clusters = blocks of ``block`` samples."""
+    try:
+        H_inv = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return np.full((J.shape[1], J.shape[1]), np.inf)
+    rows = 3 * block
+    n_blocks = max(1, len(res) // rows)
+    scores = np.array([J[b * rows:(b + 1) * rows].T @ res[b * rows:(b + 1) * rows]
+                       for b in range(n_blocks)])
+    B = scores.T @ scores * (n_blocks / max(1, n_blocks - 1))  # small-sample correction
+    return H_inv @ B @ H_inv
+
+
 def _marginal_info(J: np.ndarray) -> np.ndarray:
     """Information of the 6 tool parameters with the tip position marginalised out."""
     H = J.T @ J
@@ -93,7 +107,7 @@ def excitation(J: np.ndarray, sigma: float) -> dict:
 
 def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
            phases: np.ndarray | None = None, loss_scale_m: float = 0.0005,
-           max_samples: int = 6000, max_std_m: float = 2e-4,
+           max_samples: int = 6000, block: int = 100, max_std_m: float = 2e-4,
            max_std_rad: float = 1e-3) -> BatchResult:
     """Refine (R_es, r_es) from N samples: p_e (N,3), R_e (N,3,3), c (N,3)."""
     n = len(c)
@@ -113,18 +127,12 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
     J = _jacobian(th, R0, p_e, R_e, c)
     dof = max(1, res.size - 9)
     s2 = float(np.sum(res**2) / dof)
-    # Successive samples share their errors (a centroid bias lasts while the contact stays on
-    # a taxel), so the white-noise covariance is too confident: scale it by N / N_eff from the
-    # residuals' lag-1 autocorrelation.
-    r0c = res - res.mean(axis=0)
-    denom = float(np.sum(r0c * r0c))
-    rho = float(np.sum(r0c[1:] * r0c[:-1]) / denom) if denom > 0 else 0.0
-    rho = min(max(rho, 0.0), 0.999)
-    inflation = (1 + rho) / (1 - rho)
-    try:
-        cov9 = inflation * s2 * np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
-        cov9 = np.full((9, 9), np.inf)
+    # Successive samples share their errors (a centroid bias lasts while the contact stays on a
+    # taxel, a fixed-pattern gain error while it stays in a region), so the white-noise
+    # covariance s^2 (J^T J)^-1 is far too confident. Use the cluster-robust ("sandwich")
+    # covariance over contiguous blocks of samples instead: H^-1 (sum_b g_b g_b^T) H^-1, with
+    # g_b = J_b^T res_b the block's score; it holds whatever the correlation inside a block.
+    cov9 = _sandwich(J, res.ravel(), block)
     # reorder (rot, trans) -> REP-103 (trans, rot)
     order = [3, 4, 5, 0, 1, 2]
     cov = cov9[np.ix_(order, order)]

@@ -241,11 +241,20 @@ class CalibrationEstimator:
             raise EstimationError("no rotation estimate: the primitives did not run")
         p_e, R_e, c, ph = self.contact_samples()
         try:
-            return refine(self.R_es, self.r_es, p_e, R_e, c, phases=ph,
-                          max_std_m=self.p.max_excitation_std_m,
-                          max_std_rad=self.p.max_excitation_std_rad)
+            res = refine(self.R_es, self.r_es, p_e, R_e, c, phases=ph,
+                         max_std_m=self.p.max_excitation_std_m,
+                         max_std_rad=self.p.max_excitation_std_rad)
         except ValueError as exc:
             raise EstimationError(f"batch refinement: {exc}") from None
+        # What no amount of data averages away: the centroid's bias from the taxels' gain
+        # pattern (the rolls keep the contact on one spot, so it goes straight into r_es) and
+        # the uncertain foam depth along the normal. Added to the translation's covariance.
+        sp = self.sensor
+        depth = float(np.median(-c[:, 2]))  # the tip's typical depth in the foam
+        sys_s = np.diag([sp.centroid_bias_m**2, sp.centroid_bias_m**2,
+                         (sp.compliance_rel_error * depth) ** 2])
+        res.covariance[:3, :3] += res.R_es @ sys_s @ res.R_es.T
+        return res
 
     @property
     def samples(self) -> int:
