@@ -17,6 +17,10 @@ def test_calibration_meets_accuracy_on_seeds(seed):
     names = [p["phase"] for p in res.phases]
     assert names[:6] == ["teach_in", "settle", "ep1", "goto", "ep3", "ep2"] and names[-1] == "retreat"
     assert res.frame.parent_frame == "lwr_flange"
+    # the reported covariance is honest: the error lies within a few of its sigmas
+    err = res.frame.T[:3, 3] - world.e_T_s[:3, 3]
+    sd = np.sqrt(np.diag(res.frame.covariance)[:3])
+    assert np.all(np.abs(err) < 4 * sd), (err, sd)
 
 
 def test_calibration_on_panda():
