@@ -1,16 +1,19 @@
 """The FRI driver against the emulated KRC, over real UDP on loopback, over the SimWorld.
 
-Timing on a shared test machine is noisy, so the emulator runs at 5 ms with
-lenient quality thresholds and the driver allows 20 missing cycles; the
-faults themselves are injected, never hoped for.
+These tests are about the protocol (handshake, rejections, faults, Ctrl-C),
+not about this machine's speed, which on a shared, loaded test machine is
+anything. So the emulator runs at 5 ms with generous quality thresholds (it
+falls back on timing only when almost every answer of the last 100 is
+missing), the driver allows 100 missing cycles, and every fault is injected at
+a known point, never hoped for. Timing is measured by ``tactcal bench loop``.
 """
 
 from __future__ import annotations
 
-import _thread
+import select
+import signal
 import socket
 import sys
-import threading
 import time
 
 import numpy as np
@@ -30,7 +33,10 @@ from tactcal.sim.world import SimWorld
 from tactcal.tactile import FeatureExtractor
 
 CYCLE = 0.005
-LENIENT = (20, 50, 80)  # misses per 100 for PERFECT / OK / BAD on a busy test machine
+# misses per 100 for PERFECT / OK / BAD: a loaded machine stalls this process for tens of
+# cycles at a time, so timing must never decide a protocol test (the strict default is 1 / 5 / 20)
+GENEROUS = (60, 90, 95)
+MISSED = 100  # cycles without a packet that end a run (0.5 s)
 RP = load_robot("lwr4plus")
 SP = load_sensor("myrmex16")
 LIMITS = ArmModel(RP).limits
@@ -38,13 +44,13 @@ LIMITS = ArmModel(RP).limits
 
 class Rig:
     def __init__(self, url_extra: str = "", krc_port: bool = False, seed: int = 0,
-                 faults: KrcFaults | None = None) -> None:
+                 faults: KrcFaults | None = None, missed: int = MISSED) -> None:
         self.world = SimWorld(RP, SP, seed=seed, noise="realistic")
         self.krc = EmulatedKrc(self.world, CYCLE, ("127.0.0.1", 0), faults,
-                               quality_misses=LENIENT)
+                               quality_misses=GENEROUS)
         krc = f"127.0.0.1:{self.krc.address[1]}" if krc_port else "127.0.0.1"
         self.robot = robot_from_url(
-            f"fri://127.0.0.1:0?krc={krc}&missed=20&handshake_timeout=20{url_extra}",
+            f"fri://127.0.0.1:0?krc={krc}&missed={missed}&handshake_timeout=20{url_extra}",
             DeviceContext(RP, SP, None))
         self.krc.remote = self.robot.address
         self.krc.start()
@@ -123,7 +129,7 @@ def test_monitor_command_monitor_with_mirroring_and_bounded_commands(rig: Rig) -
         st = robot.read()
         robot.command(target)
     s = krc.stats()
-    # the KRC saw no jump either (within one bounded step, should that answer have been late)
+    # the KRC saw no jump either: its first command taken was its own, even if an answer was late
     assert len(s["entry_jumps"]) == 1 and s["entry_jumps"][0] < 1e-4, (s["entry_jumps"], s["late"])
     moved = st.q_cmd - start
     assert moved[0] > 0.01 and np.all(st.q_cmd <= LIMITS.upper + 1e-6)
@@ -140,6 +146,28 @@ def test_monitor_command_monitor_with_mirroring_and_bounded_commands(rig: Rig) -
     # and again: the handshake re-arms
     robot.set_mode(ControlMode.POSITION)
     assert krc.stats()["state"] == "command"
+    robot.set_mode(ControlMode.MONITOR)
+    _assert_clean(krc)
+
+
+def test_a_late_first_answer_in_command_mode_is_not_followed_by_a_jump(rig: Rig) -> None:
+    robot, krc = rig.robot, rig.krc
+    robot.open()
+    st = robot.set_mode(ControlMode.POSITION)
+    target = st.q_cmd + 0.3
+    late_before = krc.stats()["late"]
+    for i in range(40):
+        if i:
+            robot.read()
+        if i < 4:  # the first answers in command mode come too late: the KRC takes none of them
+            time.sleep(3 * CYCLE)
+        robot.command(target)
+    s = krc.stats()
+    assert s["late"] > late_before
+    # the driver kept sending the KRC's own command until the KRC had taken one of them
+    assert s["errors"] == [] and s["fell_back"] == 0
+    assert len(s["entry_jumps"]) == 1 and s["entry_jumps"][0] < 1e-4, s["entry_jumps"]
+    assert np.abs(robot.read().q_cmd - st.q_cmd).max() > 0.01  # and then it moved
     robot.set_mode(ControlMode.MONITOR)
     _assert_clean(krc)
 
@@ -201,7 +229,7 @@ def _commanded_phase(r: Rig) -> np.ndarray:
     return goal
 
 
-def _run_until_stop(r: Rig, goal: np.ndarray, limit_s: float = 5.0) -> SafetyStop:
+def _run_until_stop(r: Rig, goal: np.ndarray, limit_s: float = 20.0) -> SafetyStop:
     end = time.monotonic() + limit_s
     with pytest.raises(SafetyStop) as info:
         while time.monotonic() < end:
@@ -234,7 +262,7 @@ def test_krc_faults_end_in_a_safe_stop(fault, message: str) -> None:
     try:
         goal = _commanded_phase(r)
         r.cycles(10, goal)
-        threading.Timer(0.05, fault, args=(r.krc,)).start()
+        fault(r.krc)  # injected here, in command mode, while the arm moves
         exc = _run_until_stop(r, goal)
         assert message in str(exc) and "start again" in str(exc)
         assert r.robot.stats()["last_stop"] == str(exc)
@@ -249,9 +277,9 @@ def test_no_packet_for_n_cycles_is_a_safe_stop() -> None:
     r = Rig()
     try:
         goal = _commanded_phase(r)
-        r.krc.pause(1.0)
+        r.krc.pause(2.0)  # well beyond MISSED cycles
         exc = _run_until_stop(r, goal)
-        assert "no packet from the KRC for 20 cycles" in str(exc)
+        assert f"no packet from the KRC for {MISSED} cycles" in str(exc)
         assert r.robot.stats()["mode"] == "monitor"
         # the KRC, left without answers, falls back and stops the arm on its own
         _wait_krc(r.krc, "state", "monitor")
@@ -261,31 +289,65 @@ def test_no_packet_for_n_cycles_is_a_safe_stop() -> None:
 
 
 def test_late_answers_on_our_side_are_a_safe_stop() -> None:
-    r = Rig()
+    # the driver stops after 40 late or skipped packets; the KRC, counting the same packets,
+    # would fall back only after more than GENEROUS[1] of them: the driver's stop comes first
+    r = Rig(missed=40)
     try:
         goal = _commanded_phase(r)
         with pytest.raises(SafetyStop, match="late or skipped") as info:
-            for _ in range(200):
+            for _ in range(400):
                 r.robot.read()
                 time.sleep(2.5 * CYCLE)  # a control tick far slower than the cycle
                 r.robot.command(goal)
         assert "longer FRI cycle" in str(info.value)
-        assert r.robot.stats()["skipped"] + r.robot.stats()["late_answers"] >= 20
+        assert r.robot.stats()["skipped"] + r.robot.stats()["late_answers"] >= 40
         _assert_safe_hold(r)
     finally:
         r.close()
 
 
-def test_ctrl_c_ends_in_a_safe_stop() -> None:
+def _ctrl_c_at(n: int):  # noqa: ANN202 - returns a callable
+    """A real SIGINT raised in this (main) thread on the n-th call: Ctrl-C at a known point."""
+    calls = [0]
+
+    def maybe() -> None:
+        calls[0] += 1
+        if calls[0] == n:
+            signal.raise_signal(signal.SIGINT)  # Python's handler raises KeyboardInterrupt here
+
+    return maybe
+
+
+@pytest.mark.parametrize("where", ["driver", "caller"])
+def test_ctrl_c_ends_in_a_safe_stop(where: str) -> None:
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     r = Rig()
     try:
-        goal = _commanded_phase(r)
-        threading.Timer(0.1, _thread.interrupt_main).start()
+        goal = _commanded_phase(r)  # the arm is moving towards goal when Ctrl-C comes
+        ctrl_c = _ctrl_c_at(20)
+        if where == "driver":
+            accept = r.robot._accept
+
+            def accept_then_ctrl_c(addr: tuple, t: float):  # noqa: ANN202
+                st = accept(addr, t)
+                ctrl_c()  # while the driver is receiving a packet
+                return st
+
+            r.robot._accept = accept_then_ctrl_c
         with pytest.raises(KeyboardInterrupt):
-            for _ in range(int(5.0 / CYCLE)):
+            for _ in range(200):
                 r.robot.read()
+                if where == "caller":
+                    ctrl_c()  # in the caller's own tick
                 r.robot.command(goal)
-        r.robot.close()  # the caller's path when Ctrl-C lands outside the driver
+        if where == "driver":
+            # the driver held the arm and returned to monitor mode before letting it go on
+            assert r.krc.stats()["state"] == "monitor"
+            assert "interrupted (Ctrl-C)" in r.robot.stats()["last_stop"]
+        else:
+            assert r.krc.stats()["state"] == "command"  # outside the driver: nothing yet
+            r.robot.close()  # the caller's path when Ctrl-C lands outside the driver
+        assert r.krc.stats()["fell_back"] == 0  # back by request, not by the KRC's own stop
         _assert_safe_hold(r)
     finally:
         r.close()
@@ -379,7 +441,7 @@ class RawRemote:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(1.0)
         self.krc = start_emulated_krc(krc_world, CYCLE, self.sock.getsockname(),
-                                      quality_misses=LENIENT)
+                                      quality_misses=GENEROUS)
         self.cmd = wire.new_cmd()
         self.cmd["krl_int"][hs.VERSION_I] = hs.HANDSHAKE_VERSION
         self.cmd["krl_int"][hs.STRATEGY_I] = hs.STRATEGY_POSITION
@@ -388,6 +450,8 @@ class RawRemote:
 
     def step(self, q_fn) -> np.ndarray:  # noqa: ANN001 - q_fn(msr) -> jntPos
         data, addr = self.sock.recvfrom(2048)
+        while select.select([self.sock], [], [], 0)[0]:  # careless, but not slow: after a
+            data, addr = self.sock.recvfrom(2048)  # stall, answer the newest packet only
         msr = wire.parse_msr(data)
         self.seq += 1
         self.cmd["sendSeqCount"] = self.seq

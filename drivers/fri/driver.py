@@ -151,7 +151,12 @@ class FriRobot:
         self._mode = ControlMode.MONITOR
         self._in_cmd = False
         self._leaving = False  # we asked for monitor mode ourselves
-        self._entry = False  # the next answer is the first in command mode
+        # entering command mode: answer with the KRC's own command until the KRC has taken one
+        # of those answers (its reflSeqCount says so); a late first answer is not taken, and the
+        # next one must not be a step away from it
+        self._entry = False
+        self._entry_seq: int | None = None  # sendSeqCount of our first answer in command mode
+        self._refl_seq = 0  # the KRC's reflSeqCount: our last answer it took
         self._flags = 0
         self._request = hs.REQ_MONITOR
         self._q_out = np.zeros(self.n_joints)
@@ -394,7 +399,7 @@ class FriRobot:
         self._t_arrival = t
         self._pending = True
         self.counts["accepted"] += 1
-        seq = wire.header_fields(buf)[0]
+        seq, self._refl_seq = wire.header_fields(buf)[:2]
         self._last_seq = self._msr_seq = seq
         stamp, self._fri_state, self._quality, self._desired_cycle = _INTF_CODES.unpack_from(
             buf, 140)
@@ -460,9 +465,14 @@ class FriRobot:
             self._q_out[:] = st.q_cmd
             self._dq_out[:] = 0.0
         else:
+            if self._entry and self._entry_seq is not None and (
+                    self._refl_seq == self._entry_seq
+                    or wire.seq_newer(self._refl_seq, self._entry_seq)):
+                self._entry = False  # the KRC has taken its own command from us
             if self._entry:
                 target = self._q_out  # the first command is the KRC's own: no jump, ever
-                self._entry = False
+                if self._entry_seq is None:
+                    self._entry_seq = (self._send_seq + 1) % wire.SEQ_MOD  # this answer's
             elif self._mode == ControlMode.GRAVITY:
                 target = self._approach(st.q)
             elif q is None:
@@ -688,6 +698,7 @@ class FriRobot:
         self._q_out[:] = st.q_cmd
         self._dq_out[:] = 0.0
         self._entry = True
+        self._entry_seq = None
         self._in_cmd = True
         self._mode = mode
         st.mode = mode

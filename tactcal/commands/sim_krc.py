@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import gc
+import signal
+import threading
 import time
 
 import typer
@@ -49,22 +52,31 @@ def sim_krc(
     faults = KrcFaults.parse(fault)
     rp, sp = load_robot(profile), load_sensor(sensor_profile)
     world = SimWorld(rp, sp, seed=seed, noise=noise)
+    # Ctrl-C (and the SIGINT with which `bench loop` ends its child) only sets a flag, so that
+    # wherever it lands the statistics are still printed; installed before the first packet
+    stop: list[int] = []  # a plain flag: a handler must not take locks the main thread may hold
+    main = threading.current_thread() is threading.main_thread()
+    old_handler = signal.signal(signal.SIGINT, lambda *_: stop.append(1)) if main else None
+    gc.collect()  # a full collection in this process would stall the KRC's cycle
+    gc.freeze()
     try:
-        krc = start_emulated_krc(world, cycle_ms / 1000.0, _address(remote, "--remote"), faults,
-                                 bind=_address(bind, "--bind"))
-    except OSError as exc:
-        raise InputError(f"--bind {bind}: cannot bind ({exc.strerror})") from None
-    url = krc.driver_url()
-    err.print(f"emulated KRC on {krc.address[0]}:{krc.address[1]}, every {cycle_ms:g} ms to "
-              f"{remote}; serve it with --robot '{url}'")
-    try:
-        end = time.monotonic() + duration if duration > 0 else float("inf")
-        while time.monotonic() < end and not krc.closed:
-            time.sleep(min(0.05, max(0.0, end - time.monotonic())))
-    except KeyboardInterrupt:
-        pass
+        try:
+            krc = start_emulated_krc(world, cycle_ms / 1000.0, _address(remote, "--remote"),
+                                     faults, bind=_address(bind, "--bind"))
+        except OSError as exc:
+            raise InputError(f"--bind {bind}: cannot bind ({exc.strerror})") from None
+        try:
+            err.print(f"emulated KRC on {krc.address[0]}:{krc.address[1]}, every {cycle_ms:g} ms "
+                      f"to {remote}; serve it with --robot '{krc.driver_url()}'")
+            end = time.monotonic() + duration if duration > 0 else float("inf")
+            while not stop and time.monotonic() < end and not krc.closed:
+                time.sleep(min(0.05, max(0.0, end - time.monotonic())))
+        finally:
+            krc.stop()
     finally:
-        krc.stop()
+        gc.unfreeze()
+        if old_handler is not None:
+            signal.signal(signal.SIGINT, old_handler)
     stats = krc.stats()
     if json_out:
         print_json(stats)
