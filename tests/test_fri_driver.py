@@ -320,7 +320,9 @@ def _ctrl_c_at(n: int):  # noqa: ANN202 - returns a callable
 
 @pytest.mark.parametrize("where", ["driver", "caller"])
 def test_ctrl_c_ends_in_a_safe_stop(where: str) -> None:
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # a run started in the background (nohup, `cmd &`) inherits SIGINT ignored: give the
+    # test the interactive handler it is about, and put the inherited one back afterwards
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     r = Rig()
     try:
         goal = _commanded_phase(r)  # the arm is moving towards goal when Ctrl-C comes
@@ -351,6 +353,7 @@ def test_ctrl_c_ends_in_a_safe_stop(where: str) -> None:
         _assert_safe_hold(r)
     finally:
         r.close()
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_close_in_command_mode_returns_to_monitor(rig: Rig) -> None:
