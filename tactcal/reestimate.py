@@ -47,8 +47,8 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
             continue
         state, frame, _, _ = item
         contact = NO_CONTACT if frame is None else fx(frame.pressure)
-        g_T_e, _ = arm.fk_jacobian(state.q)
-        est.observe(state.host_time, g_T_e.copy(), contact)
+        # forward kinematics alone (no Jacobian): the same placements, bit for bit
+        est.observe(state.host_time, arm.fk(state.q).copy(), contact)
     if open_phase:
         est.end()  # a recording cut short: use what the last phase saw
     try:
