@@ -318,9 +318,21 @@ def _ctrl_c_at(n: int):  # noqa: ANN202 - returns a callable
     return maybe
 
 
+@pytest.fixture
+def sigint_raises():
+    """Ctrl-C raises KeyboardInterrupt here, as in an interactive shell.
+
+    A process started in the background of a non-interactive shell (some CI
+    runners, ``nohup``) inherits SIGINT ignored, and then neither Ctrl-C nor a
+    simulated one reaches Python at all.
+    """
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.parametrize("where", ["driver", "caller"])
-def test_ctrl_c_ends_in_a_safe_stop(where: str) -> None:
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+def test_ctrl_c_ends_in_a_safe_stop(where: str, sigint_raises) -> None:  # noqa: ANN001
     r = Rig()
     try:
         goal = _commanded_phase(r)  # the arm is moving towards goal when Ctrl-C comes

@@ -207,6 +207,8 @@ class EmulatedKrc:
         self.mirror_errors = 0
         self.miss_counter = 0
         self.overruns = 0
+        self.max_behind_s = 0.0  # how far this thread fell behind its cycle (a busy machine)
+        self.lowest_quality_cmd: int | None = None  # lowest quality sent in command mode
 
     # ------------------------------------------------------------------ handle API
 
@@ -304,6 +306,10 @@ class EmulatedKrc:
                 "mirror_errors": self.mirror_errors,
                 "commands": self.counts["commands"],
                 "overruns": self.overruns,
+                "max_behind_s": self.max_behind_s,
+                "lowest_quality_cmd": self.lowest_quality_cmd,
+                "lowest_quality_cmd_name": (wire.QUALITY_NAMES[self.lowest_quality_cmd]
+                                            if self.lowest_quality_cmd is not None else None),
                 "injected": dict(self.injected),
                 "closed": self.closed,
             }
@@ -328,6 +334,7 @@ class EmulatedKrc:
                 self._receive_until(t_next)
                 self._close_packet()
                 now = time.monotonic()
+                self.max_behind_s = max(self.max_behind_s, now - t_next)
                 if now > t_next + self.cycle_s:  # we fell behind: skip, do not burst
                     self.overruns += 1
                     t_next = now
@@ -344,8 +351,11 @@ class EmulatedKrc:
             if (not self.power_on or self.error) and self.fri_state == wire.STATE_CMD:
                 self._fall_back("power off" if not self.power_on else ERROR_TEXT[self.error])
             quality = self._quality()
-            if self.fri_state == wire.STATE_CMD and quality < wire.QUALITY_OK:
-                self._fall_back(f"bad timing (quality {wire.QUALITY_NAMES[quality]})")
+            if self.fri_state == wire.STATE_CMD:
+                low = self.lowest_quality_cmd
+                self.lowest_quality_cmd = quality if low is None else min(low, quality)
+                if quality < wire.QUALITY_OK:
+                    self._fall_back(f"bad timing (quality {wire.QUALITY_NAMES[quality]})")
             if self._tick % self._krl_every == 0:
                 self._krl_step(quality)
             paused = time.monotonic() < self.pause_until
