@@ -18,13 +18,13 @@ import time
 
 import numpy as np
 import pytest
-
-from tactcal.devices import ControlMode
 from tactcal.drivers.fri import handshake as hs
 from tactcal.drivers.fri import wire
 from tactcal.drivers.fri.driver import robot_from_url
 from tactcal.drivers.fri.krc_emulator import EmulatedKrc, KrcFaults, start_emulated_krc
 from tactcal.drivers.sim import SimSensor
+
+from tactcal.devices import ControlMode
 from tactcal.errors import InputError, SafetyStop
 from tactcal.kinematics import ArmModel
 from tactcal.profile import load_robot, load_sensor
@@ -318,11 +318,21 @@ def _ctrl_c_at(n: int):  # noqa: ANN202 - returns a callable
     return maybe
 
 
+@pytest.fixture
+def sigint_raises():
+    """Ctrl-C raises KeyboardInterrupt here, as in an interactive shell.
+
+    A process started in the background of a non-interactive shell (some CI
+    runners, ``nohup``) inherits SIGINT ignored, and then neither Ctrl-C nor a
+    simulated one reaches Python at all.
+    """
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.parametrize("where", ["driver", "caller"])
-def test_ctrl_c_ends_in_a_safe_stop(where: str) -> None:
-    # a run started in the background (nohup, `cmd &`) inherits SIGINT ignored: give the
-    # test the interactive handler it is about, and put the inherited one back afterwards
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+def test_ctrl_c_ends_in_a_safe_stop(where: str, sigint_raises) -> None:  # noqa: ANN001
     r = Rig()
     try:
         goal = _commanded_phase(r)  # the arm is moving towards goal when Ctrl-C comes
@@ -353,7 +363,6 @@ def test_ctrl_c_ends_in_a_safe_stop(where: str) -> None:
         _assert_safe_hold(r)
     finally:
         r.close()
-        signal.signal(signal.SIGINT, previous)
 
 
 def test_close_in_command_mode_returns_to_monitor(rig: Rig) -> None:
