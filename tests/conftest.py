@@ -8,6 +8,11 @@ import pytest
 from tactcal.profile import load_procedure, load_robot, load_sensor
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "slow: a real-time run of tens of seconds (deselect with "
+                            "-m 'not slow')")
+
+
 @pytest.fixture(scope="session")
 def profiles():
     return load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")

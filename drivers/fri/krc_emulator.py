@@ -209,6 +209,7 @@ class EmulatedKrc:
         self.overruns = 0
         self.max_behind_s = 0.0  # how far this thread fell behind its cycle (a busy machine)
         self.lowest_quality_cmd: int | None = None  # lowest quality sent in command mode
+        self.max_misses_cmd = 0  # most misses among the last 100 packets, in command mode
 
     # ------------------------------------------------------------------ handle API
 
@@ -308,6 +309,8 @@ class EmulatedKrc:
                 "overruns": self.overruns,
                 "max_behind_s": self.max_behind_s,
                 "lowest_quality_cmd": self.lowest_quality_cmd,
+                "max_misses_cmd": self.max_misses_cmd,
+                "quality_misses": list(self.quality_misses),
                 "lowest_quality_cmd_name": (wire.QUALITY_NAMES[self.lowest_quality_cmd]
                                             if self.lowest_quality_cmd is not None else None),
                 "injected": dict(self.injected),
@@ -352,6 +355,7 @@ class EmulatedKrc:
                 self._fall_back("power off" if not self.power_on else ERROR_TEXT[self.error])
             quality = self._quality()
             if self.fri_state == wire.STATE_CMD:
+                self.max_misses_cmd = max(self.max_misses_cmd, self._misses())
                 low = self.lowest_quality_cmd
                 self.lowest_quality_cmd = quality if low is None else min(low, quality)
                 if quality < wire.QUALITY_OK:

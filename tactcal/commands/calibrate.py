@@ -83,9 +83,10 @@ def calibrate(
         raise InputError("--sim-tool and --sim-noise only apply with --sim")
     check_writable(output, force)  # before any motion, not after
     setup = load_profiles(profile, sensor_profile, procedure, overrides)
+    wire_info: dict = {}
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
-        robot, sensor = _wire_devices(setup) if wire else ("sim://", "sim://")
+        robot, sensor = _wire_devices(setup, wire_info) if wire else ("sim://", "sim://")
     elif wire:
         raise InputError("--wire only applies with --sim")
     rec_path = record or default_session_path("calibrate")
@@ -150,6 +151,8 @@ def calibrate(
             online_T = np.eye(4)
             online_T[:3, :3], online_T[:3, 3] = result.online_R_es, result.online_r_es
             out["online_error"] = pose_error(online_T, truth)
+        if "stats" in wire_info:
+            out["wire"] = wire_info["stats"]()
         print_json(out)
 
 
@@ -213,19 +216,58 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
         print_json(out)
 
 
-def _wire_devices(setup: Setup) -> tuple[str, str]:
-    """Start the emulated KRC and sensor over the simulated world; their driver URLs."""
+# The emulated KRC's quality model for --wire: misses among the last 100 packets for PERFECT,
+# OK, BAD. A real KRC runs on its own real-time computer; here the emulator and the controller
+# share this machine's CPUs (and one interpreter lock), and a stall of 25 ms (a scheduler
+# hiccup, a full garbage collection), common on a shared machine, would cost the strict model
+# (1 / 5 / 20) its OK and end the run. This one falls back when more than 40 of the last 100
+# answers are missing, and the driver stops after 50 cycles (200 ms) late or without packets;
+# the `wire` block of --json reports the worst window and what the strict model would have said.
+WIRE_QUALITY_MISSES = (5, 40, 60)
+WIRE_MISSED_CYCLES = 50
+WIRE_SWITCH_INTERVAL_S = 0.0005  # a busy thread holds the tick back by at most this
+
+
+def _wire_devices(setup: Setup, info: dict | None = None) -> tuple[str, str]:
+    """Start the emulated KRC and sensor over the simulated world; their driver URLs.
+
+    ``info`` receives ``stats``: a callable giving the emulators' statistics for --json.
+    """
     import socket
 
     from tactcal.drivers.agni.emulator import start_emulated_sensor
-    from tactcal.drivers.fri.krc_emulator import start_emulated_krc
+    from tactcal.drivers.fri.krc_emulator import QUALITY_MISSES, quality_from_misses, start_emulated_krc
+    from tactcal.drivers.fri.wire import QUALITY_NAMES
 
+    # four threads share the interpreter lock with the control tick (two emulators, the sensor's
+    # reader, the recorder's writer); at the default 5 ms each could hold a 4 ms tick back a cycle
+    old_switch = sys.getswitchinterval()
+    sys.setswitchinterval(WIRE_SWITCH_INTERVAL_S)
+    setup.stoppers.append(lambda: sys.setswitchinterval(old_switch))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port for our driver
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     krc = start_emulated_krc(setup.world, setup.robot_profile.fri_cycle_s,
-                             remote=("127.0.0.1", port), profile=setup.robot_profile)
+                             remote=("127.0.0.1", port), profile=setup.robot_profile,
+                             quality_misses=WIRE_QUALITY_MISSES)
     setup.stoppers.append(krc.stop)
     pad = start_emulated_sensor(setup.world, period_s=setup.sensor_profile.period_s)
     setup.stoppers.append(pad.stop)
-    return krc.driver_url(), pad.url
+
+    def stats() -> dict:
+        k, p = krc.stats(), pad.stats()
+        strict = quality_from_misses(k["max_misses_cmd"], QUALITY_MISSES)
+        return {
+            "switch_interval_s": WIRE_SWITCH_INTERVAL_S,
+            "krc": {key: k[key] for key in (
+                "cycle_s", "quality_misses", "fell_back", "fallbacks", "errors",
+                "lowest_quality_cmd_name", "max_misses_cmd", "on_time_share", "sent", "missed",
+                "late", "overruns", "max_behind_s", "entry_jumps", "max_cmd_speed",
+                "mirror_errors")},
+            "krc_strict_lowest_quality": QUALITY_NAMES[strict],
+            "sensor": {key: p[key] for key in ("frames_sent", "not_read_dropped", "period_s")},
+        }
+
+    if info is not None:
+        info["stats"] = stats
+    return krc.driver_url(missed=WIRE_MISSED_CYCLES), pad.url
