@@ -48,7 +48,8 @@ _RING = 4096  # samples kept for the latency / cycle statistics
 _RESYNC_STALE = 20  # this many "stale" packets in a row: the KRC restarted, follow it
 _HOLD_S = 0.1  # a safe stop holds this long before asking for monitor mode
 _SETTLE_S = 0.1  # and answers this long in monitor mode so the KRL program sees request 0
-_CONVERGE_TOL = 0.002  # rad: gravity -> position waits until the command is on the arm
+_CONVERGE_TOL = 2e-4  # rad: gravity -> position waits until the command is on the arm (at
+# the tool, 2 mrad is over a millimetre, several newtons into 0.3 mm/N foam; encoders: ~2e-5)
 
 
 def _host_port(text: str, default_port: int | None, what: str) -> tuple[str, int | None]:
