@@ -18,13 +18,13 @@ import time
 
 import numpy as np
 import pytest
+
+from tactcal.devices import ControlMode
 from tactcal.drivers.fri import handshake as hs
 from tactcal.drivers.fri import wire
 from tactcal.drivers.fri.driver import robot_from_url
 from tactcal.drivers.fri.krc_emulator import EmulatedKrc, KrcFaults, start_emulated_krc
 from tactcal.drivers.sim import SimSensor
-
-from tactcal.devices import ControlMode
 from tactcal.errors import InputError, SafetyStop
 from tactcal.kinematics import ArmModel
 from tactcal.profile import load_robot, load_sensor
