@@ -38,3 +38,19 @@ def pose_errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
 
     return (float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
             rotation_angle(T[:3, :3], T_true[:3, :3]))
+
+
+def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    """Run ``tactcal ARGS`` in-process: (exit code, stdout, stderr with line wraps joined)."""
+    import sys
+
+    from tactcal import cli
+
+    monkeypatch.setattr(sys, "argv", ["tactcal", *args])
+    code = 0
+    try:
+        cli.main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    out, err = capsys.readouterr()
+    return code, out, " ".join(err.split())  # the console may wrap a long line

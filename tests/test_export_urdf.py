@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from conftest import run_cli as _cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -286,19 +287,6 @@ def test_ros2_command_carries_the_exact_numbers() -> None:
 
 
 # --------------------------------------------------------------------------- the command
-
-
-def _cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    from tactcal import cli
-
-    monkeypatch.setattr(sys, "argv", ["tactcal", *args])
-    code = 0
-    try:
-        cli.main()
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    out, err = capsys.readouterr()
-    return code, out, " ".join(err.split())
 
 
 @pytest.fixture

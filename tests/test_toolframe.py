@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import run_cli as _cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -235,19 +236,6 @@ def test_not_yaml_names_the_line(tmp_path) -> None:
 
 
 # --------------------------------------------------------------------------- through the CLI
-
-
-def _cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    from tactcal import cli
-
-    monkeypatch.setattr(sys, "argv", ["tactcal", *args])
-    code = 0
-    try:
-        cli.main()
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-    out, err = capsys.readouterr()
-    return code, out, " ".join(err.split())  # the console may wrap a long line
 
 
 CLI_CASES = [(b[0], b[1], b[2]) for b in BAD_DICTS[::3]]

@@ -173,6 +173,19 @@ def header_fields(buf: bytes | bytearray | memoryview) -> tuple[int, int, int, i
     return _HDR.unpack_from(buf, 0)
 
 
+def _framing(buf: bytes | bytearray | memoryview, nbytes: int, want_size: int,
+             want_id: int) -> str | None:
+    """The drop reason of a datagram whose size, datagram id or packetSize is wrong, else None."""
+    if nbytes != want_size:
+        return DROP_SIZE
+    _, _, size, dgram = _HDR.unpack_from(buf, 0)
+    if dgram != want_id:
+        return DROP_ID
+    if size != want_size:
+        return DROP_PACKET_SIZE
+    return None
+
+
 def classify_msr(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None:
     """None if ``buf[:nbytes]`` is a measurement packet that may be parsed, else the drop reason.
 
@@ -180,13 +193,9 @@ def classify_msr(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None
     acts on: state, quality and control codes, and finite, plausible joint
     values. Sequence and source checks are the caller's (they need history).
     """
-    if nbytes != MSR_SIZE:
-        return DROP_SIZE
-    _, _, size, dgram = _HDR.unpack_from(buf, 0)
-    if dgram != MSR_DATAGRAM_ID:
-        return DROP_ID
-    if size != MSR_SIZE:
-        return DROP_PACKET_SIZE
+    reason = _framing(buf, nbytes, MSR_SIZE, MSR_DATAGRAM_ID)
+    if reason is not None:
+        return reason
     stamp, state, quality = _INTF_CODES.unpack_from(buf, 140)
     if state > STATE_CMD or quality > QUALITY_PERFECT or _U16.unpack_from(buf, 182)[0] > 3:
         return DROP_FIELD
@@ -202,13 +211,9 @@ def classify_msr(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None
 
 def classify_cmd(buf: bytes | bytearray | memoryview, nbytes: int) -> str | None:
     """None if ``buf[:nbytes]`` is a command packet that may be parsed, else the drop reason."""
-    if nbytes != CMD_SIZE:
-        return DROP_SIZE
-    _, _, size, dgram = _HDR.unpack_from(buf, 0)
-    if dgram != CMD_DATAGRAM_ID:
-        return DROP_ID
-    if size != CMD_SIZE:
-        return DROP_PACKET_SIZE
+    reason = _framing(buf, nbytes, CMD_SIZE, CMD_DATAGRAM_ID)
+    if reason is not None:
+        return reason
     if _U32.unpack_from(buf, 140)[0] & ~ALL_FLAGS:
         return DROP_FIELD
     if not all(map(math.isfinite, _J7.unpack_from(buf, 144))):

@@ -15,6 +15,15 @@ from tactcal import __version__
 from tactcal.atomic import check_writable
 from tactcal.cli import app
 from tactcal.commands.common import (
+    OPT_JSON_OUT,
+    OPT_PROCEDURE,
+    OPT_PROFILE,
+    OPT_ROBOT,
+    OPT_SENSOR,
+    OPT_SENSOR_PROFILE,
+    OPT_SIM,
+    OPT_SIM_NOISE,
+    OPT_SIM_TOOL,
     RichReporter,
     Setup,
     err,
@@ -42,19 +51,19 @@ def run_calibration(setup: Setup, recorder, reporter, velocity_noise: float = 0.
 
 @app.command()
 def calibrate(
-    sim: bool = typer.Option(False, "--sim", help="Use the built-in simulated robot and sensor."),
-    robot: str = typer.Option(None, "--robot", help="Robot URL, e.g. fri://0.0.0.0:49938?krc=ADDR"),
-    sensor: str = typer.Option(None, "--sensor", help="Sensor URL, e.g. serial:///dev/ttyACM0"),
+    sim: bool = OPT_SIM,
+    robot: str = OPT_ROBOT,
+    sensor: str = OPT_SENSOR,
     output: Path = typer.Option(Path("tool_frame.yaml"), "-o", "--output",
                                 help="Tool-frame YAML to write."),
     force: bool = typer.Option(False, "--force", help="Replace an existing output file."),
-    json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    json_out: bool = OPT_JSON_OUT,
     seed: int = typer.Option(0, "--seed", help="Simulation: draws the tool, object and teach-in."),
-    sim_noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
-    sim_tool: Path = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML."),
-    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
-    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
-    procedure: str = typer.Option("default", "--procedure", help="Procedure profile."),
+    sim_noise: str = OPT_SIM_NOISE,
+    sim_tool: Path = OPT_SIM_TOOL,
+    profile: str = OPT_PROFILE,
+    sensor_profile: str = OPT_SENSOR_PROFILE,
+    procedure: str = OPT_PROCEDURE,
     overrides: list[str] = typer.Option([], "--set", help="Procedure override KEY=VALUE, "
                                         "e.g. --set estimators.gamma_r=2.0 (repeatable)."),
     record: Path = typer.Option(None, "--record", help="Session recording (.mcap); default: "

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -24,6 +25,17 @@ from tactcal.profile import (
 )
 from tactcal.registry import DeviceContext, open_robot, open_sensor
 from tactcal.sim.world import NOISE_MODELS, SimWorld
+
+# Options calibrate and verify share (one declaration, one help text)
+OPT_SIM = typer.Option(False, "--sim", help="Use the built-in simulated robot and sensor.")
+OPT_ROBOT = typer.Option(None, "--robot", help="Robot URL, e.g. fri://0.0.0.0:49938?krc=ADDR")
+OPT_SENSOR = typer.Option(None, "--sensor", help="Sensor URL, e.g. serial:///dev/ttyACM0")
+OPT_JSON_OUT = typer.Option(False, "--json", help="Print one JSON object on stdout.")
+OPT_SIM_NOISE = typer.Option("realistic", "--sim-noise", help="none, paper or realistic.")
+OPT_SIM_TOOL = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML.")
+OPT_PROFILE = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file).")
+OPT_SENSOR_PROFILE = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile.")
+OPT_PROCEDURE = typer.Option("default", "--procedure", help="Procedure profile.")
 
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 

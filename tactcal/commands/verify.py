@@ -15,6 +15,15 @@ from tactcal import __version__
 from tactcal.atomic import check_writable
 from tactcal.cli import app
 from tactcal.commands.common import (
+    OPT_JSON_OUT,
+    OPT_PROCEDURE,
+    OPT_PROFILE,
+    OPT_ROBOT,
+    OPT_SENSOR,
+    OPT_SENSOR_PROFILE,
+    OPT_SIM,
+    OPT_SIM_NOISE,
+    OPT_SIM_TOOL,
     RichReporter,
     Setup,
     err,
@@ -110,22 +119,22 @@ def _replay_source(replay: Path, frame: ToolFrame) -> tuple[str, np.ndarray | No
 @app.command()
 def verify(
     tool: Path = typer.Argument(..., help="Tool-frame YAML to verify (from tactcal calibrate)."),
-    sim: bool = typer.Option(False, "--sim", help="Use the built-in simulated robot and sensor."),
-    robot: str = typer.Option(None, "--robot", help="Robot URL, e.g. fri://0.0.0.0:49938?krc=ADDR"),
-    sensor: str = typer.Option(None, "--sensor", help="Sensor URL, e.g. serial:///dev/ttyACM0"),
+    sim: bool = OPT_SIM,
+    robot: str = OPT_ROBOT,
+    sensor: str = OPT_SENSOR,
     replay: Path = typer.Option(None, "--replay", help="Re-run the checks on a recorded session."),
-    json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    json_out: bool = OPT_JSON_OUT,
     report: Path = typer.Option(None, "--report", help="Write plots and report.md into DIR."),
     record: Path = typer.Option(None, "--record", help="Session recording (.mcap); default: "
                                 "a timestamped file in ./sessions (none with --replay)."),
     force: bool = typer.Option(False, "--force", help="Replace --record FILE, write into a "
                                "non-empty --report DIR."),
     seed: int = typer.Option(0, "--seed", help="Simulation: the same world as calibrate --seed."),
-    sim_noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
-    sim_tool: Path = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML."),
-    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
-    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
-    procedure: str = typer.Option("default", "--procedure", help="Procedure profile."),
+    sim_noise: str = OPT_SIM_NOISE,
+    sim_tool: Path = OPT_SIM_TOOL,
+    profile: str = OPT_PROFILE,
+    sensor_profile: str = OPT_SENSOR_PROFILE,
+    procedure: str = OPT_PROCEDURE,
     overrides: list[str] = typer.Option([], "--set", help="Procedure override KEY=VALUE, "
                                         "e.g. --set verify.max_pivot_drift_mm=0.3 (repeatable)."),
 ) -> None:
