@@ -10,23 +10,28 @@ brings it under 0.01 mm for a 4 mm blob on a 5 mm pitch). Pressure ``p`` is the 
 R; the centroid is the pressure-weighted mean of the taxel centres, in metres
 in the sensor frame (origin at the centre of the grid, x along the columns,
 y along the rows, z out of the pad).
+
+The features run on every tick of a 1 ms loop and on every frame of a replay,
+so the region search is one compiled pass (numba) over the image: labelling
+8-connected blobs, choosing the heaviest, growing it and summing, with no
+per-step array allocations. Sums are in float64 whatever the image's dtype.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from scipy import ndimage
+from numba import njit
 
 from tactcal.profile import SensorProfile
 
-_EIGHT = np.ones((3, 3), dtype=bool)  # corner-touching taxels belong to one blob
 
+class Contact(NamedTuple):
+    """Features of one frame. ``found`` is False without a usable contact.
 
-@dataclass(frozen=True, slots=True)
-class Contact:
-    """Features of one frame. ``found`` is False without a usable contact."""
+    A named tuple: immutable, and made in a fraction of a frozen dataclass's time.
+    """
 
     found: bool
     pressure: float  # summed taxel units over the region
@@ -57,43 +62,103 @@ def taxel_to_metres(profile: SensorProfile, col: float, row: float) -> np.ndarra
                      (row - (profile.rows - 1) / 2.0) * profile.pitch_m])
 
 
-def _grow(mask: np.ndarray) -> np.ndarray:
-    """One ring of 8-neighbours around a mask (ndimage's dilation costs 10x more on 16 x 16)."""
-    g = mask.copy()
-    g[1:, :] |= mask[:-1, :]
-    g[:-1, :] |= mask[1:, :]
-    h = g.copy()
-    h[:, 1:] |= g[:, :-1]
-    h[:, :-1] |= g[:, 1:]
-    return h
+@njit(cache=True, nogil=True)
+def _region_features(img, threshold, growth, xs, ys, labels, stack, grown, spare):  # noqa: ANN001, ANN202
+    """(n_taxels, pressure, sum p*x, sum p*y, peak) of the grown heaviest blob; n = 0 without one.
+
+    Blobs are labelled in raster order and the first of equally heavy ones wins,
+    as scipy's ``label`` + ``argmax`` would choose. Growing and summing touch only
+    the chosen blob's bounding box (widened by a taxel per ring).
+    """
+    rows, cols = img.shape
+    labels[:, :] = 0
+    best, best_sum, n_labels = 0, -1.0, 0
+    b_i0, b_i1, b_j0, b_j1 = 0, 0, 0, 0
+    for i0 in range(rows):
+        for j0 in range(cols):
+            if labels[i0, j0] != 0 or not img[i0, j0] > threshold:
+                continue
+            n_labels += 1
+            labels[i0, j0] = n_labels
+            stack[0] = i0 * cols + j0
+            top, s = 1, 0.0
+            lo_i, hi_i, lo_j, hi_j = i0, i0, j0, j0
+            while top > 0:  # depth-first flood fill over the 8 neighbours
+                top -= 1
+                i = stack[top] // cols
+                j = stack[top] - i * cols
+                s += img[i, j]
+                lo_i, hi_i = min(lo_i, i), max(hi_i, i)
+                lo_j, hi_j = min(lo_j, j), max(hi_j, j)
+                for ii in range(max(i - 1, 0), min(i + 2, rows)):
+                    for jj in range(max(j - 1, 0), min(j + 2, cols)):
+                        if labels[ii, jj] == 0 and img[ii, jj] > threshold:
+                            labels[ii, jj] = n_labels
+                            stack[top] = ii * cols + jj
+                            top += 1
+            if s > best_sum:
+                best, best_sum = n_labels, s
+                b_i0, b_i1, b_j0, b_j1 = lo_i, hi_i, lo_j, hi_j
+    if best == 0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    # the window the grown region can reach; cleared, then seeded with the blob
+    w_i0, w_i1 = max(b_i0 - growth, 0), min(b_i1 + growth, rows - 1)
+    w_j0, w_j1 = max(b_j0 - growth, 0), min(b_j1 + growth, cols - 1)
+    for i in range(w_i0, w_i1 + 1):
+        for j in range(w_j0, w_j1 + 1):
+            grown[i, j] = labels[i, j] == best
+    for _ in range(growth):  # one ring of 8-neighbours: a 3-row pass, then a 3-column pass
+        b_i0, b_i1 = max(b_i0 - 1, 0), min(b_i1 + 1, rows - 1)
+        b_j0, b_j1 = max(b_j0 - 1, 0), min(b_j1 + 1, cols - 1)
+        for i in range(b_i0, b_i1 + 1):
+            for j in range(b_j0, b_j1 + 1):
+                spare[i, j] = (grown[i, j] or (i > b_i0 and grown[i - 1, j])
+                               or (i < b_i1 and grown[i + 1, j]))
+        for i in range(b_i0, b_i1 + 1):
+            for j in range(b_j0, b_j1 + 1):
+                grown[i, j] = (spare[i, j] or (j > b_j0 and spare[i, j - 1])
+                               or (j < b_j1 and spare[i, j + 1]))
+    n, p, px, py, peak = 0, 0.0, 0.0, 0.0, -np.inf
+    for i in range(w_i0, w_i1 + 1):
+        for j in range(w_j0, w_j1 + 1):
+            if grown[i, j]:
+                w = float(img[i, j])
+                n += 1
+                p += w
+                px += w * xs[i, j]
+                py += w * ys[i, j]
+                peak = max(peak, w)
+    return n, p, px, py, peak
 
 
 class FeatureExtractor:
-    """Eq. 1 for one sensor; arrays are made once, not per frame."""
+    """Eq. 1 for one sensor; the work arrays are made once, not per frame (one thread each)."""
 
     def __init__(self, profile: SensorProfile) -> None:
         self.profile = profile
         self.x, self.y = taxel_centres(profile)
-        self._labels = np.zeros((profile.rows, profile.cols), dtype=np.int32)
+        shape = (profile.rows, profile.cols)
+        self._labels = np.zeros(shape, dtype=np.int32)
+        self._stack = np.zeros(profile.rows * profile.cols, dtype=np.int64)
+        self._grown = np.zeros(shape, dtype=np.bool_)
+        self._spare = np.zeros(shape, dtype=np.bool_)
+        self._threshold = float(profile.contact_threshold)
+        self._growth = int(profile.region_growth)
+        self._newton_per_unit = float(profile.newton_per_unit)
+        self._min_force = float(profile.min_contact_force_n)
+        self._shape = shape
+        self(np.zeros(shape, np.float32))  # compile (or load the cache) now, not in the loop
 
     def __call__(self, pressure: np.ndarray) -> Contact:
-        prof = self.profile
-        mask = pressure > prof.contact_threshold
-        if not mask.any():
+        if pressure.shape != self._shape:  # the kernel does not check its bounds
+            raise ValueError(f"taxel image of shape {pressure.shape}, the sensor has "
+                             f"{self._shape}")
+        n, p, px, py, peak = _region_features(pressure, self._threshold, self._growth, self.x,
+                                              self.y, self._labels, self._stack, self._grown,
+                                              self._spare)
+        if n == 0 or p <= 0.0:
             return NO_CONTACT
-        n = ndimage.label(mask, structure=_EIGHT, output=self._labels)
-        if n == 1:
-            region = mask
-        else:
-            sums = ndimage.sum_labels(pressure, self._labels, index=np.arange(1, n + 1))
-            region = self._labels == (int(np.argmax(sums)) + 1)
-        for _ in range(prof.region_growth):
-            region = _grow(region)
-        w = pressure[region]
-        p = float(w.sum())
-        force = p * prof.newton_per_unit
-        if force < prof.min_contact_force_n:
+        force = p * self._newton_per_unit
+        if force < self._min_force:
             return NO_CONTACT
-        cx = float(w @ self.x[region]) / p
-        cy = float(w @ self.y[region]) / p
-        return Contact(True, p, force, cx, cy, int(w.size), float(w.max()))
+        return Contact(True, p, force, px / p, py / p, n, peak)

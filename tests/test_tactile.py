@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tactcal.tactile import FeatureExtractor, taxel_centres, taxel_to_metres
 
@@ -44,3 +46,50 @@ def test_strongest_blob_wins(profiles):
     img = blob(sp, -0.02, -0.02, units=2000) + blob(sp, 0.02, 0.02, units=800)
     c = FeatureExtractor(sp)(img)
     assert abs(c.x + 0.02) < 1e-4 and abs(c.y + 0.02) < 1e-4
+
+
+def reference_features(sp, img):
+    """Eq. 1 the plain way (scipy's labelling and dilation), for the compiled pass to match."""
+    from scipy import ndimage
+
+    mask = img > sp.contact_threshold
+    labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return None
+    sums = ndimage.sum_labels(img.astype(np.float64), labels, index=np.arange(1, n + 1))
+    region = labels == int(np.argmax(sums)) + 1
+    if sp.region_growth:
+        region = ndimage.binary_dilation(region, np.ones((3, 3), bool), sp.region_growth)
+    X, Y = taxel_centres(sp)
+    w = img[region].astype(np.float64)
+    p = w.sum()
+    return p, (w @ X[region]) / p, (w @ Y[region]) / p, int(region.sum()), w.max()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 0.6), st.sampled_from([0, 1, 2]))
+def test_compiled_features_match_the_reference(profiles, seed, density, growth):
+    # integer-valued pressures: equal blob sums are exactly equal, so ties break alike; one
+    # extractor over several frames: nothing of a frame may leak into the next
+    _, sp, _ = profiles
+    sp = sp.model_copy(update={"region_growth": growth, "min_contact_force_n": 0.0})
+    rng = np.random.default_rng(seed)
+    fx = FeatureExtractor(sp)
+    for _ in range(4):
+        img = np.where(rng.random((16, 16)) < density * rng.random(),
+                       rng.integers(0, 4 * int(sp.contact_threshold) + 2, (16, 16)), 0)
+        img = img.astype(np.float32)
+        ref, c = reference_features(sp, img), fx(img)
+        if ref is None:
+            assert not c.found
+            continue
+        p, x, y, n, peak = ref
+        assert c.found and c.n_taxels == n and c.peak == peak
+        assert c.pressure == pytest.approx(p, rel=1e-12)
+        assert c.x == pytest.approx(x, abs=1e-12) and c.y == pytest.approx(y, abs=1e-12)
+
+
+def test_wrong_image_shape_is_refused(profiles):
+    _, sp, _ = profiles
+    with pytest.raises(ValueError, match="shape"):
+        FeatureExtractor(sp)(np.zeros((8, 8), np.float32))
