@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from tactcal.profile import ProfileError, RobotProfile
 
@@ -84,17 +85,50 @@ def dls_velocity(J: np.ndarray, q: np.ndarray, twist: np.ndarray, damping: float
                  q_rest: np.ndarray | None = None, k_rest: float = 0.2) -> np.ndarray:
     """Joint velocity for a flange twist ``(v, w)`` by damped least squares.
 
-    The redundant direction pulls gently towards ``q_rest`` (the start pose),
-    so a long run does not drift towards the joint limits.
+    ``dq = J^T (J J^T + d^2 I)^-1 twist``; the redundant direction pulls gently
+    towards ``q_rest`` (the start pose), so a long run does not drift towards
+    the joint limits.
     """
-    JJt = J @ J.T
-    JJt.flat[::7] += damping**2
+    J = np.ascontiguousarray(J, dtype=np.float64)
+    twist = np.ascontiguousarray(twist, dtype=np.float64)
+    q = np.ascontiguousarray(q, dtype=np.float64)
     if q_rest is None:
-        return J.T @ np.linalg.solve(JJt, twist)
-    # one solve for both the task and the null-space projector of the damped pseudo-inverse
+        return _dls(J, q, twist, float(damping), q, 0.0)
+    return _dls(J, q, twist, float(damping), np.ascontiguousarray(q_rest, dtype=np.float64),
+                float(k_rest))
+
+
+@njit(cache=True, nogil=True)
+def _dls(J, q, twist, damping, q_rest, k_rest):  # noqa: ANN001, ANN202
+    """dls_velocity's arithmetic; k_rest = 0: no null-space term. A Cholesky solve of the
+    damped 6 x 6 (it is positive definite), for the task and the projector at once."""
+    m, n = J.shape
+    A = J @ J.T
+    for i in range(m):
+        A[i, i] += damping * damping
+    L = np.zeros((m, m))  # A = L L^T
+    for i in range(m):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = np.sqrt(s) if i == j else s / L[j, j]
     z = k_rest * (q_rest - q)
-    sol = np.linalg.solve(JJt, np.column_stack([twist, J @ z]))
-    return J.T @ sol[:, 0] + z - J.T @ sol[:, 1]
+    B = np.empty((m, 2))
+    B[:, 0] = twist
+    B[:, 1] = J @ z
+    for c in range(2):  # forward then back substitution
+        for i in range(m):
+            s = B[i, c]
+            for k in range(i):
+                s -= L[i, k] * B[k, c]
+            B[i, c] = s / L[i, i]
+        for i in range(m - 1, -1, -1):
+            s = B[i, c]
+            for k in range(i + 1, m):
+                s -= L[k, i] * B[k, c]
+            B[i, c] = s / L[i, i]
+    return J.T @ (B[:, 0] - B[:, 1]) + z
 
 
 def bound_command(q_next: np.ndarray, q_prev: np.ndarray, dq_prev: np.ndarray, dt: float,
@@ -105,21 +139,39 @@ def bound_command(q_next: np.ndarray, q_prev: np.ndarray, dq_prev: np.ndarray, d
     The whole step is scaled (not each joint alone) so the direction of the
     motion is kept; the position clamp comes last and always holds.
     """
+    q, dq, cut = _bound(np.asarray(q_next, dtype=np.float64), np.asarray(q_prev, np.float64),
+                        np.asarray(dq_prev, np.float64), float(dt), limits.lower, limits.upper,
+                        float(limits.v_max), float(limits.a_max))
+    return q, dq, bool(cut)
+
+
+@njit(cache=True, nogil=True)
+def _bound(q_next, q_prev, dq_prev, dt, lower, upper, v_max, a_max):  # noqa: ANN001, ANN202
+    n = q_next.shape[0]
     dq = (q_next - q_prev) / dt
     cut = False
-    dv = dq - dq_prev
-    a_lim = limits.a_max * dt
-    peak = np.max(np.abs(dv)) if dv.size else 0.0
+    a_lim = a_max * dt
+    peak = 0.0
+    for i in range(n):
+        peak = max(peak, abs(dq[i] - dq_prev[i]))
     if peak > a_lim:
-        dq = dq_prev + dv * (a_lim / peak)
+        s = a_lim / peak
+        for i in range(n):
+            dq[i] = dq_prev[i] + (dq[i] - dq_prev[i]) * s
         cut = True
-    peak = np.max(np.abs(dq)) if dq.size else 0.0
-    if peak > limits.v_max:
-        dq = dq * (limits.v_max / peak)
+    peak = 0.0
+    for i in range(n):
+        peak = max(peak, abs(dq[i]))
+    if peak > v_max:
+        s = v_max / peak
+        for i in range(n):
+            dq[i] *= s
         cut = True
     q = q_prev + dq * dt
-    clamped = np.clip(q, limits.lower, limits.upper)
-    if np.any(clamped != q):
-        cut = True
-        dq = (clamped - q_prev) / dt
+    clamped = np.minimum(np.maximum(q, lower), upper)
+    for i in range(n):
+        if clamped[i] != q[i]:  # NaN too: a command that is not a number is cut
+            cut = True
+            dq = (clamped - q_prev) / dt
+            break
     return clamped, dq, cut

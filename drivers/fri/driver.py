@@ -10,7 +10,10 @@ Options:
 ``handshake_timeout=10`` seconds to wait for the KRC to enter / leave command mode;
 ``late=0.9`` an answer later than this share of the cycle counts as late;
 ``missed=N`` cycles without a packet that end the run (default: the profile's
-``fri_missed_cycles_stop``); ``finish=1`` asks the KRL program to close FRI on ``close()``.
+``fri_missed_cycles_stop``); ``finish=1`` asks the KRL program to close FRI on ``close()``;
+``rt=PRIORITY`` (1..99) runs the thread that opens the driver (and so answers the
+KRC) under SCHED_FIFO until ``close()``: at a 1 ms cycle an ordinary thread is
+preempted often enough to miss more than one answer in a thousand.
 
 Rules it keeps (see docs/fri.md): every measurement is answered, mirroring
 ``cmdJntPos + cmdJntPosFriOffset`` whenever the arm is not commanded (monitor
@@ -36,6 +39,7 @@ import numpy as np
 from tactcal.devices import ControlMode, RobotState
 from tactcal.errors import DeviceError, InputError, SafetyStop
 from tactcal.kinematics import ArmModel, bound_command
+from tactcal.realtime import MAX_PRIORITY, enter_realtime, leave_realtime
 from tactcal.registry import DeviceContext, UrlError, split_url
 
 from . import handshake as hs
@@ -92,7 +96,8 @@ class FriRobot:
     def __init__(self, bind: tuple[str, int], krc: tuple[str, int | None], profile: Any,
                  control: str = "impedance", timeout_s: float = 10.0,
                  handshake_timeout_s: float = 10.0, late_share: float = 0.9,
-                 missed_cycles: int | None = None, finish: bool = False) -> None:
+                 missed_cycles: int | None = None, finish: bool = False,
+                 rt_priority: int = 0) -> None:
         if control not in ("impedance", "position"):
             raise UrlError(f"FRI URL: control={control!r}: expected impedance or position")
         self.profile = profile
@@ -108,6 +113,9 @@ class FriRobot:
         self.late_share = late_share
         self.missed_cycles = int(missed_cycles or profile.fri_missed_cycles_stop)
         self.finish = finish
+        self.rt_priority = int(rt_priority)
+        self.realtime = "off"  # what scheduling the answering thread got, for stats()
+        self._rt_entered = False
         self.krc = krc
         self.cycle_s = float(profile.fri_cycle_s)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -198,6 +206,12 @@ class FriRobot:
         """Wait for the KRC's first packet (monitor mode) and return it."""
         if self._opened:
             raise DeviceError("FRI: driver already open")
+        if self.rt_priority:
+            done, msg = enter_realtime(self.rt_priority)
+            if not done:
+                raise DeviceError(f"FRI: rt={self.rt_priority}: {msg}; or drop rt= from the URL "
+                                  "to run at ordinary priority")
+            self._rt_entered, self.realtime = True, msg
         deadline = time.monotonic() + self.timeout_s
         self._opened = True
         while True:
@@ -270,6 +284,9 @@ class FriRobot:
             pass
         finally:
             self.sock.close()
+            if self._rt_entered:
+                leave_realtime()
+                self._rt_entered = False
 
     # ------------------------------------------------------------------ extras
 
@@ -296,6 +313,7 @@ class FriRobot:
             "answer_latency_s": {"median": pct(lat, 50), "p99": pct(lat, 99),
                                  "max": float(lat.max()) if lat.size else float("nan")},
             "cycle_s": self.cycle_s,
+            "realtime": self.realtime,
             "measured_cycle_s": pct(per, 50),
             "cycle_jitter_s": float(per.std()) if per.size else float("nan"),
             "state": wire.STATE_NAMES.get(self._fri_state, str(self._fri_state)),
@@ -555,9 +573,6 @@ class FriRobot:
         """Faults that end a commanded phase: raise SafetyStop after a safe hold."""
         if not self._in_cmd:
             return
-        ks = self._krc_stats
-        link = (f"quality {wire.QUALITY_NAMES.get(self._quality)}, answer rate {ks[0]:.2f}, "
-                f"miss counter {int(ks[4])}")
         if self._error:
             self._fault(f"the KRC reports drive error {self._error}; the arm was stopped; read "
                         "the message on the KUKA pendant, acknowledge it, then start again")
@@ -565,12 +580,13 @@ class FriRobot:
             self._fault("the drives were switched off; the arm is held by its brakes; switch the "
                         "drives on and start again")
         if self._fri_state != wire.STATE_CMD and not self._leaving:
-            self._fault(f"the KRC left command mode on its own ({link}); the arm was stopped; "
-                        "check the network and the load on this PC, then start again")
+            self._fault(f"the KRC left command mode on its own ({self._link()}); the arm was "
+                        "stopped; check the network and the load on this PC, then start again")
         if self._quality < self.profile.fri_min_quality_run:
             self._fault(f"the FRI link quality fell below "
-                        f"{wire.QUALITY_NAMES[self.profile.fri_min_quality_run]} ({link}); the arm "
-                        "is held; check the network and the load on this PC, then start again")
+                        f"{wire.QUALITY_NAMES[self.profile.fri_min_quality_run]} ({self._link()}); "
+                        "the arm is held; check the network and the load on this PC, then start "
+                        "again")
         if self._mode == ControlMode.POSITION:
             err = np.abs(st.q_cmd - st.q)
             if err.max() > self.profile.max_tracking_error_rad:
@@ -578,6 +594,11 @@ class FriRobot:
                 self._fault(f"joint {j + 1} is {err[j]:.3f} rad from its command (limit "
                             f"{self.profile.max_tracking_error_rad:g}): a collision or an "
                             "obstruction; the arm is held where it is; clear it, then start again")
+
+    def _link(self) -> str:
+        ks = self._krc_stats
+        return (f"quality {wire.QUALITY_NAMES.get(self._quality)}, answer rate {ks[0]:.2f}, "
+                f"miss counter {int(ks[4])}")
 
     def _fault(self, message: str) -> None:
         self.last_stop = message
@@ -757,7 +778,7 @@ def robot_from_url(url: str, ctx: DeviceContext) -> FriRobot:
                        "fri://0.0.0.0:49938?krc=192.168.0.20")
     krc = _host_port(q["krc"], None, "krc")
     unknown = set(q) - {"krc", "control", "timeout", "handshake_timeout", "late", "missed",
-                        "finish"}
+                        "finish", "rt"}
     if unknown:
         raise UrlError(f"FRI URL '{url}': unknown option(s) {', '.join(sorted(unknown))}")
     missed = q.get("missed")
@@ -766,6 +787,10 @@ def robot_from_url(url: str, ctx: DeviceContext) -> FriRobot:
     finish = q.get("finish", "0")
     if finish not in ("0", "1", "true", "false"):
         raise UrlError(f"FRI URL: finish={finish!r} must be 0 or 1")
+    rt = q.get("rt", "0")
+    if not rt.isdigit() or int(rt) > MAX_PRIORITY:
+        raise UrlError(f"FRI URL: rt={rt!r} must be a real-time priority 1..{MAX_PRIORITY} "
+                       "(0: off)")
     return FriRobot(
         (bind[0], int(bind[1])), krc, profile,
         control=q.get("control", "impedance"),
@@ -774,4 +799,5 @@ def robot_from_url(url: str, ctx: DeviceContext) -> FriRobot:
         late_share=_float(q, "late", 0.9, 0.05, 5.0),
         missed_cycles=int(missed) if missed else None,
         finish=finish in ("1", "true"),
+        rt_priority=int(rt),
     )

@@ -27,7 +27,6 @@ import collections
 import dataclasses
 import select
 import socket
-import struct
 import threading
 import time
 from typing import Any
@@ -40,6 +39,7 @@ from tactcal.errors import InputError
 
 from . import handshake as hs
 from . import wire
+from .stamps import ANC_SIZE, arrival_time, enable_kernel_stamps
 
 WINDOW = 100  # packets the statistics and the quality are computed over
 KRL_TICK_S = 0.012  # the KRL interpreter's pace
@@ -119,7 +119,8 @@ class EmulatedKrc:
     def __init__(self, world: Any, cycle_s: float, remote: tuple[str, int],
                  faults: KrcFaults | None = None, bind: tuple[str, int] = ("127.0.0.1", 0),
                  profile: Any = None, joint_speed_limit: np.ndarray | None = None,
-                 quality_misses: tuple[int, int, int] = QUALITY_MISSES) -> None:
+                 quality_misses: tuple[int, int, int] = QUALITY_MISSES,
+                 rt_priority: int = 0) -> None:
         if not 0.001 <= cycle_s <= 0.1:
             raise InputError(f"KRC cycle {cycle_s * 1000:g} ms: friOpen takes 1 to 100 ms")
         if int(world.n_joints) != wire.N_JOINTS:
@@ -132,6 +133,8 @@ class EmulatedKrc:
         self.remote = (remote[0], int(remote[1]))
         self.faults = faults or KrcFaults()
         self.quality_misses = tuple(int(v) for v in quality_misses)
+        self.rt_priority = int(rt_priority)
+        self.realtime = "off"
         self._rng = np.random.default_rng(self.faults.seed)
         if profile is None:  # SimWorld carries its arm model and with it the profile
             profile = getattr(getattr(world, "arm", None), "profile", None) or load_robot("lwr4plus")
@@ -143,10 +146,8 @@ class EmulatedKrc:
         self.sock.setblocking(False)
         # the kernel stamps each answer's arrival, so a busy emulator process does not
         # mistake an answer that came on time for a late one (a real KRC runs in real time)
-        self._kernel_ts = hasattr(socket, "SO_TIMESTAMPNS")
-        if self._kernel_ts:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
-        self._anc = socket.CMSG_SPACE(16) if self._kernel_ts else 0
+        self._kernel_ts = enable_kernel_stamps(self.sock)
+        self._anc = ANC_SIZE if self._kernel_ts else 0
         self.address: tuple[str, int] = self.sock.getsockname()
         self._ctl = threading.Lock()  # guards what the handle's methods change
         self._stop = threading.Event()
@@ -168,6 +169,7 @@ class EmulatedKrc:
         self._open_seq: int | None = None  # the packet whose answer we wait for
         self._open_sent_at = 0.0
         self._open_answered = False
+        self._open_in_cmd = False  # was the open packet sent in command mode?
         self._window = collections.deque(maxlen=WINDOW)  # True on time, False missed
         self._latency = collections.deque(maxlen=WINDOW)
         self._delayed: list[tuple[float, bytes]] = []
@@ -207,6 +209,7 @@ class EmulatedKrc:
         self.mirror_errors = 0
         self.miss_counter = 0
         self.overruns = 0
+        self.late_sends = 0  # packets this emulator sent a tenth of a cycle or more late
         self.max_behind_s = 0.0  # how far this thread fell behind its cycle (a busy machine)
         self.lowest_quality_cmd: int | None = None  # lowest quality sent in command mode
         self.max_misses_cmd = 0  # most misses among the last 100 packets, in command mode
@@ -294,6 +297,10 @@ class EmulatedKrc:
                 "duplicate_answers": self.counts["duplicate_answers"],
                 "bad_answers": dict(self.bad_answers),
                 "on_time_share": on_time / closed if closed else 0.0,
+                "cmd_packets": self.counts["cmd_closed"],
+                "cmd_missed": self.counts["cmd_closed"] - self.counts["cmd_on_time"],
+                "on_time_share_cmd": (self.counts["cmd_on_time"] / self.counts["cmd_closed"]
+                                      if self.counts["cmd_closed"] else 0.0),
                 "answer_rate": 1.0 - misses / WINDOW,
                 "miss_rate": misses / WINDOW,
                 "latency_s": float(lat.mean()),
@@ -307,7 +314,10 @@ class EmulatedKrc:
                 "mirror_errors": self.mirror_errors,
                 "commands": self.counts["commands"],
                 "overruns": self.overruns,
+                "late_sends": self.late_sends,
                 "max_behind_s": self.max_behind_s,
+                "realtime": self.realtime,
+                "kernel_stamps": self._kernel_ts,
                 "lowest_quality_cmd": self.lowest_quality_cmd,
                 "max_misses_cmd": self.max_misses_cmd,
                 "quality_misses": list(self.quality_misses),
@@ -329,15 +339,22 @@ class EmulatedKrc:
     # ------------------------------------------------------------------ the loop
 
     def _run(self) -> None:
+        if self.rt_priority:
+            from tactcal.realtime import enter_realtime
+
+            done, msg = enter_realtime(self.rt_priority)
+            self.realtime = msg if done else f"off ({msg})"
         t_next = time.monotonic()
         try:
             while not self._stop.is_set() and not self.closed:
+                behind = time.monotonic() - t_next
+                self.max_behind_s = max(self.max_behind_s, behind)
+                if behind > 0.1 * self.cycle_s:
+                    self.late_sends += 1
                 self._cycle()
                 t_next += self.cycle_s
                 self._receive_until(t_next)
-                self._close_packet()
                 now = time.monotonic()
-                self.max_behind_s = max(self.max_behind_s, now - t_next)
                 if now > t_next + self.cycle_s:  # we fell behind: skip, do not burst
                     self.overruns += 1
                     t_next = now
@@ -371,10 +388,16 @@ class EmulatedKrc:
         if self.fri_state == wire.STATE_CMD:
             self._cycles_since_cmd += 1
         self._fill_msr(q, qc, quality)
+        # The previous packet closes only now: an answer that came while this one was being
+        # computed is still read (the kernel stamped its arrival), as a real KRC, which sends
+        # on the dot, gives every answer the whole cycle.
+        self._read_pending()
+        self._close_packet()
         if paused:
             self._open_seq = None
             return
         self._open_seq = self._seq
+        self._open_in_cmd = self.fri_state == wire.STATE_CMD
         self._open_answered = False
         self._open_sent_at = time.time()  # wall clock, as the kernel's receive stamps
         self._send(self._msr.tobytes())
@@ -477,7 +500,6 @@ class EmulatedKrc:
     # ------------------------------------------------------------------ receiving
 
     def _receive_until(self, deadline: float) -> None:
-        rx = self._rx
         while True:
             now = time.monotonic()
             if self._delayed:
@@ -491,25 +513,26 @@ class EmulatedKrc:
             if self._delayed:
                 wait = min(wait, max(0.0, min(d[0] for d in self._delayed) - now))
             ready, _, _ = select.select([self.sock], [], [], wait)
-            if not ready:
+            if ready:
+                self._read_pending()
+
+    def _read_pending(self) -> None:
+        """Take every datagram waiting on the socket (non-blocking)."""
+        rx = self._rx
+        while True:
+            try:
+                n, anc, _, addr = self.sock.recvmsg_into([rx.mem], self._anc)
+            except BlockingIOError:
+                return
+            except ConnectionError:  # ICMP "port unreachable": the remote is not (yet) up
+                self.counts["icmp_errors"] += 1
                 continue
-            while True:
-                try:
-                    n, anc, _, addr = self.sock.recvmsg_into([rx.mem], self._anc)
-                except BlockingIOError:
-                    break
-                except ConnectionError:  # ICMP "port unreachable": the remote is not (yet) up
-                    self.counts["icmp_errors"] += 1
-                    continue
-                self._on_answer(n, addr, self._arrival(anc))
+            self._on_answer(n, addr, self._arrival(anc))
 
     @staticmethod
     def _arrival(anc: list) -> float:
-        for level, kind, data in anc:
-            if level == socket.SOL_SOCKET and kind == socket.SCM_TIMESTAMPNS and len(data) >= 16:
-                sec, nsec = struct.unpack("qq", data[:16])
-                return sec + nsec * 1e-9
-        return time.time()
+        t = arrival_time(anc)
+        return time.time() if t is None else t
 
     def _on_answer(self, n: int, addr: tuple, t: float) -> None:
         rx = self._rx
@@ -553,6 +576,9 @@ class EmulatedKrc:
                 self.counts["on_time"] += 1
             else:
                 self.miss_counter += 1
+            if self._open_in_cmd:  # where timing matters: the arm follows the answers
+                self.counts["cmd_closed"] += 1
+                self.counts["cmd_on_time"] += ok
         self._open_seq = None
 
     # ------------------------------------------------------------------ commands

@@ -90,20 +90,25 @@ def time_ticks(tick: ControlTick, q0: np.ndarray, n: int,
 
 
 def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,  # noqa: ANN001
-         duration: float) -> dict:
-    """The tick inside an emulated KRC's cycle, KRC in another process."""
+         duration: float, rt_priority: int = 0) -> dict:
+    """The tick inside an emulated KRC's cycle, KRC in another process.
+
+    With ``rt_priority`` both the driver's loop and the KRC's cycle run under
+    SCHED_FIFO, as they would on a real-time PC and a real KRC.
+    """
     from tactcal.devices import ControlMode
     from tactcal.drivers.fri.driver import robot_from_url
     from tactcal.registry import DeviceContext
 
     # missed=100: an emulator process on a shared machine can stall for a few cycles, which a
     # real KRC does not; the KRC's own count below shows every answer that was late
+    rt = f"&rt={rt_priority}" if rt_priority else ""
     robot = robot_from_url("fri://127.0.0.1:0?krc=127.0.0.1&timeout=60&handshake_timeout=60"
-                           "&missed=100", DeviceContext(profile, None))
+                           f"&missed=100{rt}", DeviceContext(profile, None))
     port = robot.address[1]
     cmd = [sys.executable, "-c", "from tactcal.cli import main; main()", "sim", "krc",
            "--remote", f"127.0.0.1:{port}", "--cycle-ms", f"{cycle_s * 1000:g}",
-           "--profile", profile_arg, "--json"]
+           "--profile", profile_arg, "--rt-priority", str(rt_priority), "--json"]
     child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     result: dict = {"cycle_ms": cycle_s * 1000, "ended": ""}
     times: list[float] = []
@@ -150,14 +155,20 @@ def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,  # noqa: 
         "answers": answers,
         "on_time_share_local": 1.0 - late / answers if answers else 0.0,
         "late_or_skipped_local": late,
-        "on_time_share_krc": krc["on_time_share"],
+        "on_time_share_krc": krc["on_time_share_cmd"],  # in command mode, the arm moving
+        "on_time_share_krc_all": krc["on_time_share"],  # also monitor mode, start and end
+        "krc_cmd_packets": krc["cmd_packets"],
+        "krc_cmd_missed": krc["cmd_missed"],
         "krc_sent": krc["sent"],
         "krc_missed": krc["missed"],
         "krc_overruns": krc["overruns"],
+        "krc_late_sends": krc["late_sends"],
+        "realtime": {"driver": n1.get("realtime", "off"), "krc": krc["realtime"]},
         "krc_fell_back": krc["fell_back"],
         "krc_errors": krc["errors"],
         "answer_latency_s": n1["answer_latency_s"],
         "tick_in_loop": _percentiles(np.array(times)) if times else None,
+        "krc": krc,  # everything the emulated KRC counted
     })
     return result
 
@@ -172,6 +183,9 @@ def bench_loop(
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
     sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
+    rt_priority: int = typer.Option(80, "--rt-priority", help="SCHED_FIFO priority of the "
+                                    "driver's loop and the KRC's cycle in the live part "
+                                    "(0: ordinary scheduling)."),
 ) -> None:
     """Time the control tick, and count answers on time against an emulated KRC."""
     from tactcal.profile import load_procedure, load_robot, load_sensor
@@ -182,6 +196,16 @@ def bench_loop(
         raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
     if not no_live and not 0.5 <= duration <= 3600:
         raise InputError("--duration must be in 0.5..3600 s")
+    if not 0 <= rt_priority <= 99:
+        raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
+    if rt_priority and not no_live:
+        from tactcal.realtime import enter_realtime, leave_realtime
+
+        done, msg = enter_realtime(rt_priority)
+        leave_realtime()
+        if not done:
+            raise InputError(f"--rt-priority {rt_priority}: {msg}; pass --rt-priority 0 to "
+                             "measure at ordinary priority")
     rp, sp, pp = load_robot(profile), load_sensor(sensor_profile), load_procedure("default")
     tick = ControlTick(rp, sp, pp)
     q0 = np.array(rp.home_q, float)
@@ -197,7 +221,7 @@ def bench_loop(
                              "goal_p99_ms": GOAL_TICK_P99_S * 1e3,
                              "ok": bool(np.percentile(t, 99) < GOAL_TICK_P99_S)}}
     if not no_live:
-        lv = live(ControlTick(rp, sp, pp), rp, profile, cycle_ms / 1000, duration)
+        lv = live(ControlTick(rp, sp, pp), rp, profile, cycle_ms / 1000, duration, rt_priority)
         lv["goal_on_time"] = GOAL_ON_TIME
         lv["ok"] = bool(not lv["ended"] and lv["on_time_share_krc"] >= GOAL_ON_TIME)
         report["live"] = lv
@@ -224,11 +248,17 @@ def _print(report: dict) -> None:
     if lv:
         t.add_row("live", f"{lv['cycle_ms']:g} ms cycle for {lv['duration_s']:g} s, "
                   f"{lv['answers']} answers")
-        t.add_row("on time (KRC)", f"{lv['on_time_share_krc'] * 100:.3f} % (goal "
-                  f"{lv['goal_on_time'] * 100:.1f} %: {'met' if lv['ok'] else 'MISSED'})")
+        t.add_row("on time (KRC)", f"{lv['on_time_share_krc'] * 100:.3f} % of "
+                  f"{lv['krc_cmd_packets']} packets in command mode, {lv['krc_cmd_missed']} "
+                  f"missed (goal {lv['goal_on_time'] * 100:.1f} %: "
+                  f"{'met' if lv['ok'] else 'MISSED'}); {lv['on_time_share_krc_all'] * 100:.3f} "
+                  "% of all, monitor mode and the ends included")
         t.add_row("on time (here)", f"{lv['on_time_share_local'] * 100:.3f} %")
         t.add_row("KRC", f"missed {lv['krc_missed']}, overruns {lv['krc_overruns']}, "
-                  f"fell back {lv['krc_fell_back']}, errors {lv['krc_errors']}")
+                  f"late sends {lv['krc_late_sends']}, fell back {lv['krc_fell_back']}, "
+                  f"errors {lv['krc_errors']}")
+        t.add_row("scheduling", f"driver: {lv['realtime']['driver']}; KRC: "
+                  f"{lv['realtime']['krc']}")
         if lv["ended"]:
             t.add_row("[red]ended early[/]", lv["ended"])
     Console(highlight=False).print(t)

@@ -37,6 +37,9 @@ def sim_krc(
     fault: list[str] = typer.Option([], "--fault", help="Wire fault NAME=P, repeatable: drop, "
                                     "delay, duplicate, reorder, corrupt, answer_drop (each a "
                                     "probability per packet), delay_cycles, seed."),
+    rt_priority: int = typer.Option(0, "--rt-priority", help="Run the KRC's cycle under "
+                                    "SCHED_FIFO at this priority (1..99; 0: off), as a real "
+                                    "KRC runs in real time."),
     json_out: bool = typer.Option(False, "--json", help="Print the final statistics as JSON."),
 ) -> None:
     """Play a KRC running tactcal_fri.src: FRI packets at the cycle, handshake, faults."""
@@ -49,6 +52,8 @@ def sim_krc(
         raise InputError("--duration must be >= 0")
     if noise not in NOISE_MODELS:
         raise InputError(f"--sim-noise: '{noise}' is not one of {', '.join(NOISE_MODELS)}")
+    if not 0 <= rt_priority <= 99:
+        raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
     faults = KrcFaults.parse(fault)
     rp, sp = load_robot(profile), load_sensor(sensor_profile)
     world = SimWorld(rp, sp, seed=seed, noise=noise)
@@ -62,7 +67,8 @@ def sim_krc(
     try:
         try:
             krc = start_emulated_krc(world, cycle_ms / 1000.0, _address(remote, "--remote"),
-                                     faults, bind=_address(bind, "--bind"))
+                                     faults, bind=_address(bind, "--bind"),
+                                     rt_priority=rt_priority)
         except OSError as exc:
             raise InputError(f"--bind {bind}: cannot bind ({exc.strerror})") from None
         try:
@@ -84,6 +90,6 @@ def sim_krc(
     table = Table(title="emulated KRC", show_header=False)
     for key in ("state", "quality_name", "krl_state", "sent", "on_time", "late", "missed",
                 "on_time_share", "answer_rate", "latency_s", "jitter_s", "fell_back",
-                "fallbacks", "errors", "overruns", "injected"):
+                "fallbacks", "errors", "overruns", "late_sends", "realtime", "injected"):
         table.add_row(key, str(stats[key]))
     err.print(table)
