@@ -554,6 +554,8 @@ def test_emulated_krc_quality_needs_answers_and_falls_back_on_silence() -> None:
     ("fri://0.0.0.0:0?krc=127.0.0.1&control=torque", "impedance or position"),
     ("fri://0.0.0.0:0?krc=127.0.0.1&missed=0", "whole number"),
     ("fri://0.0.0.0:0?krc=127.0.0.1&late=x", "not a number"),
+    ("fri://0.0.0.0:0?krc=127.0.0.1&rt=100", "real-time priority"),
+    ("fri://0.0.0.0:0?krc=127.0.0.1&rt=high", "real-time priority"),
 ])
 def test_bad_urls_are_one_line_input_errors(url: str, text: str) -> None:
     with pytest.raises(UrlError, match=text):
@@ -570,6 +572,46 @@ def test_open_without_a_krc_says_what_to_check() -> None:
             robot.open()
     finally:
         robot.close()
+
+
+def test_a_refused_real_time_priority_is_a_clear_error(monkeypatch) -> None:  # noqa: ANN001
+    from tactcal.drivers.fri import driver as fri_driver
+    from tactcal.errors import DeviceError
+
+    monkeypatch.setattr(fri_driver, "enter_realtime", lambda p: (False, "no permission"))
+    robot = robot_from_url("fri://127.0.0.1:0?krc=127.0.0.1&timeout=0.2&rt=50",
+                           DeviceContext(RP, SP, None))
+    try:
+        with pytest.raises(DeviceError, match="rt=50: no permission.*drop rt="):
+            robot.open()
+    finally:
+        robot.close()
+
+
+def test_real_time_priority_is_taken_and_given_back() -> None:
+    from tactcal.realtime import enter_realtime, is_realtime, leave_realtime
+
+    done, msg = enter_realtime(10)
+    leave_realtime()
+    if not done:
+        pytest.skip(f"this machine refuses real-time priority: {msg}")
+    rig = Rig(url_extra="&rt=10")
+    try:
+        rig.robot.open()
+        assert is_realtime() and rig.robot.stats()["realtime"] == "SCHED_FIFO priority 10"
+    finally:
+        rig.close()
+    assert not is_realtime()
+
+
+def test_emulated_krc_judges_answers_by_kernel_arrival_stamps(rig: Rig) -> None:
+    import sys as _sys
+
+    rig.robot.open()
+    rig.cycles(20)
+    s = rig.krc.stats()
+    assert s["kernel_stamps"] == _sys.platform.startswith("linux")
+    assert s["on_time"] > 0
 
 
 def test_emulated_krc_counts_malformed_answers_and_never_takes_them() -> None:
