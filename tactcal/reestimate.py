@@ -36,7 +36,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
                                float(meta.get("velocity_noise_m_s", 0.0)),
                                int(meta.get("noise_seed", 0)))
     open_phase = False
-    for item in session.stream():
+    for item in session.samples():
         if isinstance(item, SessionEvent):
             if item.kind == "phase_start":
                 est.begin(item.text)
@@ -45,10 +45,10 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
                 est.end()
                 open_phase = False
             continue
-        state, frame, _, _ = item
-        contact = NO_CONTACT if frame is None else fx(frame.pressure)
+        host_time, q, pressure = item
+        contact = NO_CONTACT if pressure is None else fx(pressure)
         # forward kinematics alone (no Jacobian): the same placements, bit for bit
-        est.observe(state.host_time, arm.fk(state.q).copy(), contact)
+        est.observe(host_time, arm.fk(q).copy(), contact)
     if open_phase:
         est.end()  # a recording cut short: use what the last phase saw
     try:

@@ -253,6 +253,68 @@ def decode_frame(data: bytes) -> TactileFrame:
     return TactileFrame(host_time, device_time, seq, raw, pressure.reshape(rows, cols))
 
 
+def tick_essentials(data: bytes) -> tuple[float, np.ndarray, int]:
+    """(host time, measured joints, frame seq) of a tick: what re-estimation reads.
+
+    The same layout as :func:`decode_tick`, walked without building the state;
+    ``q`` is a read-only view of ``data``.
+    """
+    d = data
+    if d[:2] != b"\x00\x01":
+        raise ValueError("not little-endian CDR")
+    (host_time,) = _F64.unpack_from(d, 4)
+    (n,) = _U32.unpack_from(d, 20)
+    q = np.frombuffer(d, "<f8", n, 28) if n else np.empty(0)
+    o = 28 + 8 * n if n else 24
+    o, _ = _skip_f8s(d, o)  # q_cmd_robot
+    o, _ = _skip_f8s(d, o + 1)  # has_cmd, q_cmd
+    o = _skip_str(d, o)  # mode
+    o = _skip_str(d, _skip_str(d, o + 2))  # quality, power; error; phase
+    o += -(o - 4) & 7
+    (seq,) = _I64.unpack_from(d, o)
+    return host_time, q, seq
+
+
+def _skip_f8s(d: bytes, o: int) -> tuple[int, int]:
+    o += -o & 3
+    (n,) = _U32.unpack_from(d, o)
+    o += 4
+    if n == 0:
+        return o, 0
+    o += -(o - 4) & 7
+    return o + 8 * n, n
+
+
+def _skip_str(d: bytes, o: int) -> int:
+    o += -o & 3
+    (n,) = _U32.unpack_from(d, o)
+    if o + 4 + n > len(d):
+        raise ValueError("string runs past the message")
+    return o + 4 + n
+
+
+def frame_essentials(data: bytes) -> tuple[int, np.ndarray]:
+    """(seq, pressure image) of a frame; the image is a read-only view of ``data``."""
+    d = data
+    if d[:2] != b"\x00\x01":
+        raise ValueError("not little-endian CDR")
+    (seq,) = _I64.unpack_from(d, 20)
+    rows, cols, n = struct.unpack_from("<HHI", d, 28)
+    if n != rows * cols:
+        raise ValueError("frame size does not match its grid")
+    o = 36 + 2 * n
+    o += -o & 3
+    (n32,) = _U32.unpack_from(d, o)
+    o += 4
+    if n32:
+        return seq, np.frombuffer(d, "<f4", n32, o).reshape(rows, cols)
+    o += -o & 3
+    (n64,) = _U32.unpack_from(d, o)
+    o += 4
+    o += -(o - 4) & 7
+    return seq, np.frombuffer(d, "<f8", n64, o).reshape(rows, cols)
+
+
 def _quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Rotation matrix -> unit quaternion [x, y, z, w] (Shepperd; no SciPy call per tick)."""
     t = R[0, 0] + R[1, 1] + R[2, 2]
@@ -570,6 +632,9 @@ class Session:
         self._data = b""
         # (start, end) of each sound chunk body, and its tick/frame payload spans
         self._segments: list[tuple[int, int, list[int]]] = []
+        # decompressed chunks kept from the scan (up to _KEEP_BYTES), so reading them again
+        # does not decompress them again
+        self._records: dict[int, bytes] = {}
         self._events: list[SessionEvent] = []
         self._truth: list[dict] = []
 
@@ -592,17 +657,29 @@ class Session:
         """Ticks (as from :meth:`ticks`) and events interleaved as they were recorded."""
         return self._iter(events=True)
 
-    def _iter(self, events: bool) -> Iterator[tuple | SessionEvent]:
-        frames: dict[int, TactileFrame] = {}
+    def samples(self) -> Iterator[tuple[float, np.ndarray, np.ndarray | None] | SessionEvent]:
+        """What re-estimation needs, fast: (host time, measured joints, pressure image the
+        tick used, or None) per tick, with the events, in recorded order. Arrays are
+        read-only views of the file's bytes."""
+        return self._iter(events=True, lean=True)  # type: ignore[return-value]
+
+    def _iter(self, events: bool, lean: bool = False) -> Iterator[tuple | SessionEvent]:
+        frames: dict[int, Any] = {}
         try:
             for start, end, spans in self._segments:
-                buf = _chunk_records(self._data, start, end, check_crc=False)
+                buf = self._records.get(start)
+                if buf is None:
+                    buf = _chunk_records(self._data, start, end, check_crc=False)
                 for i in range(0, len(spans), 3):
                     kind = spans[i + 2]
                     payload = buf[spans[i]:spans[i + 1]]
                     if kind == 1:
-                        frame = decode_frame(payload)
-                        frames[frame.seq] = frame
+                        if lean:
+                            seq, frame = frame_essentials(payload)
+                        else:
+                            frame = decode_frame(payload)
+                            seq = frame.seq
+                        frames[seq] = frame
                         if len(frames) > 64:  # ticks use the newest frame; keep a few, not all
                             del frames[next(iter(frames))]
                         continue
@@ -610,15 +687,19 @@ class Session:
                         if events:
                             yield _event(json.loads(payload))
                         continue
-                    state, q_cmd, phase, seq = decode_tick(payload)
+                    if lean:
+                        host_time, q, seq = tick_essentials(payload)
+                    else:
+                        state, q_cmd, phase, seq = decode_tick(payload)
+                        host_time = state.host_time
                     frame = None
                     if seq >= 0:
                         frame = frames.get(seq)
                         if frame is None:
                             raise SessionError(
-                                f"recording {self.path}: tick at t={state.host_time:.3f} s "
+                                f"recording {self.path}: tick at t={host_time:.3f} s "
                                 f"names tactile frame {seq}, which is not recorded")
-                    yield state, frame, q_cmd, phase
+                    yield (host_time, q, frame) if lean else (state, frame, q_cmd, phase)
         except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError) as exc:
             if isinstance(exc, SessionError):
                 raise
@@ -632,6 +713,7 @@ class Session:
                 f"{self.duration_s:.2f} s, {len(self._events)} events, {state}")
 
 
+_KEEP_BYTES = 256 << 20  # a few minutes of recording, decompressed
 _local = threading.local()
 _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
 
@@ -695,6 +777,7 @@ class _Scanner:
         self.channels: dict[int, tuple[str, int]] = {}  # id -> (topic, schema id)
         self.last_seq: dict[int, int] = {}
         self.tick_ch = self.frame_ch = -1
+        self.kept = 0  # bytes of decompressed chunks kept for reading
 
     def scan(self) -> str | None:
         """Fills the session; returns the problem (None: complete)."""
@@ -731,6 +814,9 @@ class _Scanner:
                     records = _chunk_records(data, body_start, body_end)
                     spans = self._area(records, Schema, Channel, ReadDataStream)
                     s._segments.append((body_start, body_end, spans))
+                    if self.kept + len(records) <= _KEEP_BYTES:
+                        s._records[body_start] = records
+                        self.kept += len(records)
                 elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE) and not seen_end:
                     raise _Damage("unchunked records (not written by tactcal)")
                 elif op == 0x0F:  # data end

@@ -126,3 +126,21 @@ def test_replay_sensor_alone_steps_and_goes_stale(live):
     assert [f.seq if f else None for f in got[:len(recorded)]] == \
         [f.seq if f else None for f in recorded]
     assert got[-1] is got[-2] is got[len(recorded) - 1]  # the last frame stays, and ages
+
+
+def test_the_lean_reader_gives_what_the_full_one_does(live):
+    path, *_ = live
+    session = open_session(path)
+    full = [i for i in session.stream()]
+    lean = list(session.samples())
+    assert len(full) == len(lean)
+    for a, b in zip(full, lean, strict=True):
+        if isinstance(a, SessionEvent):
+            assert a == b
+            continue
+        state, frame, _, _ = a
+        host_time, q, pressure = b
+        assert host_time == state.host_time and q.tobytes() == state.q.tobytes()
+        assert (pressure is None) == (frame is None)
+        if frame is not None:
+            assert pressure.tobytes() == frame.pressure.tobytes()

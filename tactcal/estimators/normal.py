@@ -25,9 +25,9 @@ class NormalEstimator:
         self.L = np.zeros((3, 3))
 
     def update(self, v: np.ndarray) -> np.ndarray:
-        self.L = self.beta * self.L + np.outer(v, v) / (1.0 + v @ v)
+        self.L = self.beta * self.L + np.multiply.outer(v, v) / (1.0 + v @ v)
         n = self.n
-        P = np.eye(3) - np.outer(n, n)
-        n = n - self.gamma * (P @ (self.L @ n))
+        Ln = self.L @ n
+        n = n - self.gamma * (Ln - n * (n @ Ln))  # (1 - n n^T) L n without forming 1 - n n^T
         self.n = n / np.linalg.norm(n)
         return self.n

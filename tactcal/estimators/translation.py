@@ -36,7 +36,9 @@ def regressor_target(R_es: np.ndarray, c: np.ndarray, c_dot: np.ndarray, v_e: np
                      w: np.ndarray) -> np.ndarray:
     """y of ``[w]x r_es = y`` from one sample (all flange frame except c, c_dot: sensor frame)."""
     Rc = R_es @ c
-    return -(R_es @ c_dot) - v_e - np.cross(w, Rc)
+    w_x_Rc = np.array([w[1] * Rc[2] - w[2] * Rc[1], w[2] * Rc[0] - w[0] * Rc[2],
+                       w[0] * Rc[1] - w[1] * Rc[0]])  # np.cross costs 20x more on 3-vectors
+    return -(R_es @ c_dot) - v_e - w_x_Rc
 
 
 class TranslationEstimator:
