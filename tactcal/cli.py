@@ -35,7 +35,7 @@ err_console = Console(stderr=True, soft_wrap=True)  # an error stays one line
 
 # each module adds its commands to app / bench_app / sim_app when imported
 COMMAND_MODULES = [
-    "calibrate", "verify", "doctor", "export_urdf", "sim_krc", "sim_sensor",
+    "calibrate", "verify", "doctor", "export_urdf", "sim_krc", "sim_sensor", "sim_cell",
     "bench_accuracy", "bench_loop", "bench_parser", "bench_replay",
 ]
 

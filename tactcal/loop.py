@@ -26,6 +26,7 @@ import numpy as np
 
 from tactcal.devices import ControlMode, Robot, RobotState, TactileFrame, TactileSensor
 from tactcal.errors import DeviceError, SafetyStop
+from tactcal.jit import warm_up
 from tactcal.kinematics import ArmModel
 from tactcal.primitives import GotoContact, Primitive, Tick
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
@@ -77,6 +78,7 @@ class TickLoop:
         self.sp = sensor_profile
         self.pp = procedure
         self.arm = arm or ArmModel(robot_profile)
+        warm_up()  # compiled kernels now, not in the first cycle that needs them
         self.features = FeatureExtractor(sensor_profile)
         self.servo = TactileServo(self.arm, robot_profile, procedure.servo,
                                   sensor_profile.compliance_m_per_n)

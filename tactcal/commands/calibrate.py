@@ -34,7 +34,7 @@ from tactcal.commands.common import (
     print_json,
     sim_world,
 )
-from tactcal.errors import InputError
+from tactcal.errors import DeviceError, InputError
 from tactcal.frames import rpy
 from tactcal.kinematics import ArmModel
 from tactcal.procedure import Calibration, CalibrationResult
@@ -99,7 +99,9 @@ def calibrate(
     wire_info: dict = {}
     if sim:
         setup.world = sim_world(setup, seed, sim_noise, sim_tool)
-        robot, sensor = _wire_devices(setup, wire_info) if wire else ("sim://", "sim://")
+        robot, sensor = (_wire_devices(setup, wire_info, seed, sim_noise, sim_tool, profile,
+                                        sensor_profile) if wire
+                         else ("sim://", "sim://"))
     elif wire:
         raise InputError("--wire only applies with --sim")
     rec_path = record or default_session_path("calibrate")
@@ -259,58 +261,98 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
         print_json(out)
 
 
-# The emulated KRC's quality model for --wire: misses among the last 100 packets for PERFECT,
-# OK, BAD. A real KRC runs on its own real-time computer; here the emulator and the controller
-# share this machine's CPUs (and one interpreter lock), and a stall of 25 ms (a scheduler
-# hiccup, a full garbage collection), common on a shared machine, would cost the strict model
-# (1 / 5 / 20) its OK and end the run. This one falls back when more than 40 of the last 100
-# answers are missing, and the driver stops after 50 cycles (200 ms) late or without packets;
-# the `wire` block of --json reports the worst window and what the strict model would have said.
-WIRE_QUALITY_MISSES = (5, 40, 60)
-WIRE_MISSED_CYCLES = 50
-WIRE_SWITCH_INTERVAL_S = 0.0005  # a busy thread holds the tick back by at most this
+# --wire: the simulated cell (world, emulated KRC and sensor) runs in a child process, as a
+# real cell is other computers; the controller's process keeps its interpreter lock to itself.
+# The KRC judges timing as a real one does (1 / 5 / 20 misses of 100 for PERFECT / OK / BAD).
+WIRE_SWITCH_INTERVAL_S = 0.0005  # the sensor's reader and the recorder share the tick's lock
+WIRE_START_TIMEOUT_S = 60.0
 
 
-def _wire_devices(setup: Setup, info: dict | None = None) -> tuple[str, str]:
-    """Start the emulated KRC and sensor over the simulated world; their driver URLs.
+def _wire_devices(setup: Setup, info: dict | None, seed: int, noise: str,
+                  sim_tool: Path | None, profile_arg: str, sensor_arg: str) -> tuple[str, str]:
+    """Start the simulated cell in a child process; the driver URLs to reach it.
 
-    ``info`` receives ``stats``: a callable giving the emulators' statistics for --json.
+    ``info`` receives ``stats``: a callable giving the emulators' statistics for --json
+    (after the cell has stopped).
     """
+    import json
+    import signal
     import socket
+    import subprocess
+    import tempfile
+    import threading
 
-    from tactcal.drivers.agni.emulator import start_emulated_sensor
-    from tactcal.drivers.fri.krc_emulator import QUALITY_MISSES, quality_from_misses, start_emulated_krc
+    from tactcal.drivers.fri.krc_emulator import QUALITY_MISSES, quality_from_misses
     from tactcal.drivers.fri.wire import QUALITY_NAMES
 
-    # four threads share the interpreter lock with the control tick (two emulators, the sensor's
-    # reader, the recorder's writer); at the default 5 ms each could hold a 4 ms tick back a cycle
     old_switch = sys.getswitchinterval()
     sys.setswitchinterval(WIRE_SWITCH_INTERVAL_S)
     setup.stoppers.append(lambda: sys.setswitchinterval(old_switch))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port for our driver
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    krc = start_emulated_krc(setup.world, setup.robot_profile.fri_cycle_s,
-                             remote=("127.0.0.1", port), profile=setup.robot_profile,
-                             quality_misses=WIRE_QUALITY_MISSES)
-    setup.stoppers.append(krc.stop)
-    pad = start_emulated_sensor(setup.world, period_s=setup.sensor_profile.period_s)
-    setup.stoppers.append(pad.stop)
+    rp = setup.robot_profile
+    cmd = [sys.executable, "-c", "from tactcal.cli import main; main()", "sim", "cell",
+           "--remote", f"127.0.0.1:{port}", "--cycle-ms", f"{rp.fri_cycle_s * 1000:g}",
+           "--profile", profile_arg, "--sensor-profile", sensor_arg,
+           "--seed", str(seed), "--sim-noise", noise,
+           "--quality-misses", ",".join(str(m) for m in QUALITY_MISSES)]
+    if sim_tool is not None:
+        cmd += ["--sim-tool", str(sim_tool)]
+    # its own session: a Ctrl-C at the terminal reaches only us, and the cell stays up while
+    # the driver brings the arm to a safe stop; stderr to a file, which never fills up
+    errfile = tempfile.TemporaryFile(mode="w+")
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errfile, text=True,
+                             start_new_session=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(child.stdout), daemon=True)
+    reader.start()
+    final: dict = {}
+
+    def stop() -> None:
+        if child.poll() is None:
+            child.send_signal(signal.SIGINT)  # our own child: it prints its statistics
+        try:
+            child.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+        reader.join(timeout=5)
+        if len(lines) > 1:
+            final.update(json.loads(lines[-1]))
+        errfile.close()
+
+    setup.stoppers.append(stop)
+    t_end = time.monotonic() + WIRE_START_TIMEOUT_S
+    while not lines and child.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.02)
+    if not lines:
+        errfile.seek(0)
+        why = errfile.read().strip().splitlines()[-1:]
+        stop()
+        raise DeviceError(f"--wire: the simulated cell did not start ({''.join(why) or 'no reply'})")
+    hello = json.loads(lines[0])
+    truth = setup.world.truth()
+    if not np.allclose(hello["truth"]["e_T_s"], truth["e_T_s"], rtol=0, atol=1e-12):
+        stop()
+        raise DeviceError("--wire: the simulated cell drew another tool than this process")
 
     def stats() -> dict:
-        k, p = krc.stats(), pad.stats()
-        strict = quality_from_misses(k["max_misses_cmd"], QUALITY_MISSES)
+        k, p = final.get("krc", {}), final.get("sensor", {})
+        strict = quality_from_misses(k.get("max_misses_cmd", 100), QUALITY_MISSES)
         return {
             "switch_interval_s": WIRE_SWITCH_INTERVAL_S,
-            "krc": {key: k[key] for key in (
+            "cell": "child process",
+            "krc": {key: k.get(key) for key in (
                 "cycle_s", "quality_misses", "fell_back", "fallbacks", "errors",
-                "lowest_quality_cmd_name", "max_misses_cmd", "on_time_share", "sent", "missed",
-                "late", "overruns", "max_behind_s", "entry_jumps", "max_cmd_speed",
-                "mirror_errors")},
+                "lowest_quality_cmd_name", "max_misses_cmd", "on_time_share",
+                "on_time_share_cmd", "cmd_missed", "sent", "missed", "late", "overruns",
+                "late_sends", "max_behind_s", "entry_jumps", "max_cmd_speed", "mirror_errors")},
             "krc_strict_lowest_quality": QUALITY_NAMES[strict],
-            "sensor": {key: p[key] for key in ("frames_sent", "not_read_dropped", "period_s")},
+            "sensor": {key: p.get(key) for key in ("frames_sent", "not_read_dropped",
+                                                    "period_s")},
         }
 
     if info is not None:
         info["stats"] = stats
-    return krc.driver_url(missed=WIRE_MISSED_CYCLES), pad.url
+    return hello["robot_url"], hello["sensor_url"]

@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from tactcal.devices import ControlMode
 from tactcal.frames import exp_so3, inv_T, make_T
+from tactcal.jit import warm_up
 from tactcal.kinematics import ArmModel
 from tactcal.profile import RobotProfile, SensorProfile
 from tactcal.tactile import taxel_centres
@@ -66,6 +67,7 @@ class SimWorld:
 
     def __init__(self, robot: RobotProfile, sensor: SensorProfile, seed: int = 0,
                  noise: str = "realistic", true_tool: np.ndarray | None = None) -> None:
+        warm_up()  # the simulated person's IK is compiled: not in the first step that needs it
         self.lock = threading.RLock()
         self.noise_name = noise
         self.noise = noise_model(noise)

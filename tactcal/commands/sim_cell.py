@@ -1,0 +1,113 @@
+"""``tactcal sim cell``: the simulated robot cell (arm + pad over one world) in its own process.
+
+The emulated KRC (UDP) and the emulated 16 x 16 module (a pty) share one
+simulated world, so the pad feels what the arm does. Run on its own, it is a
+whole cell to point the real drivers at from another terminal::
+
+    tactcal sim cell --remote 127.0.0.1:49938
+    tactcal calibrate --robot 'fri://127.0.0.1:49938?krc=127.0.0.1' --sensor serial:///dev/pts/N
+
+``calibrate --sim --wire`` starts it as a child process: a real cell is other
+computers, and a cell in the controller's own process would share its
+interpreter lock with the control tick.
+
+On stdout it prints one JSON line when ready (``krc`` address, ``sensor_url``,
+``truth`` of the simulated tool for the report) and, after Ctrl-C / SIGINT /
+SIGTERM or ``--duration``, one JSON line of both emulators' statistics.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import typer
+
+from tactcal.cli import sim_app
+from tactcal.commands.common import err, print_json
+from tactcal.commands.sim_krc import _address
+from tactcal.errors import InputError
+from tactcal.profile import load_robot, load_sensor
+
+
+def _misses(text: str) -> tuple[int, int, int]:
+    try:
+        a, b, c = (int(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--quality-misses '{text}': expected three counts, e.g. 1,5,20") from None
+    if not 0 <= a <= b <= c <= 100:
+        raise InputError(f"--quality-misses '{text}': counts of 100 packets, rising")
+    return a, b, c
+
+
+@sim_app.command("cell")
+def sim_cell(
+    remote: str = typer.Option("127.0.0.1:49938", "--remote",
+                               help="Where tactcal's FRI driver listens (fri://HOST:PORT)."),
+    bind: str = typer.Option("127.0.0.1:0", "--bind", help="The KRC's own UDP address."),
+    cycle_ms: float = typer.Option(4.0, "--cycle-ms", help="FRI cycle, 1 to 100 ms (friOpen)."),
+    duration: float = typer.Option(0.0, "--duration", help="Seconds to run; 0 = until Ctrl-C."),
+    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
+    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
+    seed: int = typer.Option(0, "--seed", help="Draws the simulated tool, object and person."),
+    noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
+    sim_tool: Path = typer.Option(None, "--sim-tool", help="The true tool, from a tool-frame "
+                                  "YAML."),
+    quality_misses: str = typer.Option("1,5,20", "--quality-misses", help="Misses among the "
+                                       "last 100 packets for PERFECT, OK, BAD (a KRC's: 1,5,20)."),
+    rt_priority: int = typer.Option(0, "--rt-priority", help="SCHED_FIFO priority of the KRC's "
+                                    "cycle (1..99; 0: off)."),
+) -> None:
+    """Play a whole cell: a KRC and the tactile module over one simulated world."""
+    from tactcal.commands.common import Setup, sim_world
+    from tactcal.drivers.agni.emulator import start_emulated_sensor
+    from tactcal.drivers.fri.krc_emulator import start_emulated_krc
+    from tactcal.profile import load_procedure
+
+    if not 1.0 <= cycle_ms <= 100.0:
+        raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
+    if duration < 0:
+        raise InputError("--duration must be >= 0")
+    if not 0 <= rt_priority <= 99:
+        raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
+    misses = _misses(quality_misses)
+    setup = Setup(load_robot(profile), load_sensor(sensor_profile), load_procedure("default"))
+    world = sim_world(setup, seed, noise, sim_tool)
+    stop: list[int] = []  # a flag only: a handler must not take locks the main thread holds
+    main = threading.current_thread() is threading.main_thread()
+    old = {s: signal.signal(s, lambda *_: stop.append(1))
+           for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    gc.collect()  # a full collection would stall both emulators' cycles
+    gc.freeze()
+    krc = pad = None
+    try:
+        try:
+            krc = start_emulated_krc(world, cycle_ms / 1000.0, _address(remote, "--remote"),
+                                     bind=_address(bind, "--bind"), profile=setup.robot_profile,
+                                     quality_misses=misses, rt_priority=rt_priority)
+        except OSError as exc:
+            raise InputError(f"--bind {bind}: cannot bind ({exc.strerror})") from None
+        pad = start_emulated_sensor(world, period_s=setup.sensor_profile.period_s)
+        hello = {"krc": list(krc.address), "robot_url": krc.driver_url(), "sensor_url": pad.url,
+                 "truth": world.truth()}
+        print(json.dumps(hello), flush=True)
+        err.print(f"simulated cell: KRC on {krc.address[0]}:{krc.address[1]} every "
+                  f"{cycle_ms:g} ms to {remote}, tactile module on {pad.path}; run\n"
+                  f"  tactcal calibrate --robot '{krc.driver_url()}' --sensor {pad.url}")
+        end = time.monotonic() + duration if duration > 0 else float("inf")
+        while not stop and time.monotonic() < end and not krc.closed:
+            time.sleep(min(0.05, max(0.0, end - time.monotonic())))
+    finally:
+        for emulator in (pad, krc):
+            if emulator is not None:
+                emulator.stop()
+        gc.unfreeze()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    print_json({"krc": krc.stats(), "sensor": pad.stats()})
+    sys.stdout.flush()
