@@ -27,6 +27,7 @@ import numpy as np
 from tactcal.devices import ControlMode, Robot, RobotState, TactileFrame, TactileSensor
 from tactcal.errors import DeviceError, SafetyStop
 from tactcal.kinematics import ArmModel
+from tactcal.pairing import PosePairing
 from tactcal.primitives import GotoContact, Primitive, Tick
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import NullRecorder, Recorder
@@ -91,6 +92,7 @@ class TickLoop:
         self._last_contact_t = 0.0
         self._state: RobotState | None = None
         self._g_T_e = np.eye(4)
+        self._pairing = PosePairing()  # each frame with the flange pose at its sample time
 
     # ------------------------------------------------------------------ hooks
 
@@ -98,7 +100,8 @@ class TickLoop:
         """A primitive starts."""
 
     def _observe(self, t: float, g_T_e: np.ndarray, contact: Contact) -> None:
-        """Every tick's sample: flange pose (measured joints) and contact features."""
+        """Every tick's sample: contact features of the tick's frame, with the flange pose
+        (measured joints) at that frame's sample time ``t`` (see :mod:`tactcal.pairing`)."""
 
     def _end(self) -> dict:
         """A primitive ended; returns its summary."""
@@ -247,7 +250,12 @@ class TickLoop:
                              "procedure's servo gains")
         self._g_T_e, J = self.arm.fk_jacobian(state.q)
         self._g_T_e = self._g_T_e.copy()
-        self._observe(state.host_time, self._g_T_e, contact)
+        # the estimators see the contact with the flange pose of the instant the frame was
+        # sampled, not of this tick (a frame is a few ms older on hardware); the servo steers
+        # with this tick's pose
+        self._pairing.add(state.host_time, self._g_T_e)
+        t_obs, g_T_e_obs = self._pairing.pair(frame)
+        self._observe(t_obs, g_T_e_obs, contact)
         return state, frame, contact, J
 
     def _check_robot(self, state: RobotState) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 from tactcal import __version__
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.kinematics import ArmModel
+from tactcal.pairing import PosePairing
 from tactcal.procedure import tool_frame
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.session import SessionEvent, open_session
@@ -35,6 +36,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
     est = CalibrationEstimator(sp, pp.estimators, pp.teach_in,
                                float(meta.get("velocity_noise_m_s", 0.0)),
                                int(meta.get("noise_seed", 0)))
+    pairing = PosePairing()  # as the live loop pairs frames with poses
     open_phase = False
     for item in session.stream():
         if isinstance(item, SessionEvent):
@@ -48,7 +50,8 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
         state, frame, _, _ = item
         contact = NO_CONTACT if frame is None else fx(frame.pressure)
         # forward kinematics alone (no Jacobian): the same placements, bit for bit
-        est.observe(state.host_time, arm.fk(state.q).copy(), contact)
+        pairing.add(state.host_time, arm.fk(state.q))
+        est.observe(*pairing.pair(frame), contact)
     if open_phase:
         est.end()  # a recording cut short: use what the last phase saw
     try:

@@ -8,6 +8,7 @@ import pytest
 from tactcal.devices import ControlMode
 from tactcal.estimators.pipeline import CalibrationEstimator
 from tactcal.kinematics import ArmModel
+from tactcal.pairing import PosePairing
 from tactcal.procedure import Calibration
 from tactcal.profile import load_procedure, load_robot, load_sensor
 from tactcal.registry import DeviceContext, open_robot, open_sensor
@@ -42,6 +43,7 @@ def reestimate(path, rp, sp, pp):
     session = open_session(path)
     arm, fx = ArmModel(rp), FeatureExtractor(sp)
     est = CalibrationEstimator(sp, pp.estimators, pp.teach_in)
+    pairing = PosePairing()
     for item in session.stream():
         if isinstance(item, SessionEvent):
             if item.kind == "phase_start":
@@ -52,7 +54,8 @@ def reestimate(path, rp, sp, pp):
         state, frame, _, _ = item
         contact = NO_CONTACT if frame is None else fx(frame.pressure)
         g_T_e, _ = arm.fk_jacobian(state.q)
-        est.observe(state.host_time, g_T_e.copy(), contact)
+        pairing.add(state.host_time, g_T_e)
+        est.observe(*pairing.pair(frame), contact)
     return est.refine(), session
 
 

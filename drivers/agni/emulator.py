@@ -11,7 +11,9 @@ profile's taxel map). It sends only what hardware would send.
 
 Image sources: anything with ``taxel_raw() -> uint16 (rows, cols)`` (and an
 optional ``lock`` held around the call), such as the simulated world, or
-:class:`StillPattern`.
+:class:`StillPattern`. A source with ``taxel_raw_at(wall_time)`` (the
+simulated world, stepped in real time by the emulated KRC) is sampled at
+each frame's own instant, the one its timestamp names.
 
 Faults, scheduled by frame index (:class:`FaultPlan`) or injected on demand
 (:meth:`EmulatedSensor.inject`):
@@ -341,7 +343,7 @@ class EmulatedSensor:
         if len(self._out) > self.max_unread_bytes:
             self.counts["not_read_dropped"] += 1
             return
-        img = self._sample()
+        img = self._sample(t_sample)
         data = bytearray(P.data_frame(1, stamp, self._codec.encode(img)))
         for kind, value in faults:
             data = self._apply(kind, value, data)
@@ -350,11 +352,14 @@ class EmulatedSensor:
         self._out += data
         self.counts["frames_sent"] += 1
 
-    def _sample(self) -> np.ndarray:
+    def _sample(self, t_sample: float) -> np.ndarray:
+        """The image at the frame's sample instant (the one its timestamp names): a source
+        stepped in real time (the simulated world) renders itself for that instant."""
+        at = getattr(self.source, "taxel_raw_at", None)
         if self._lock is not None:
             with self._lock:
-                return np.asarray(self.source.taxel_raw())
-        return np.asarray(self.source.taxel_raw())
+                return np.asarray(at(t_sample) if at else self.source.taxel_raw())
+        return np.asarray(at(t_sample) if at else self.source.taxel_raw())
 
     def _faults_for(self, index: int) -> list[tuple[str, float | None]]:
         out = []

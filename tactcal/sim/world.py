@@ -18,6 +18,7 @@ Physics, kept simple but honest:
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,6 +80,10 @@ class SimWorld:
         self._q_cmd = self.q.copy()
         self.mode = ControlMode.MONITOR
         self.time = 0.0
+        # for a sensor sampling on its own clock while the world is stepped in real time
+        self.stepped_at: float | None = None  # time.monotonic() of the last step
+        self._dq = np.zeros(self.n_joints)  # joint velocity over the last step
+        self._dt = 0.0
         # the object: a sharp tip in front of the pad, a little off its centre
         g_T_s = self.arm.fk(self.q) @ self.e_T_s
         off = rng.uniform(-0.006, 0.006, size=2)
@@ -105,6 +110,7 @@ class SimWorld:
 
     def set_mode(self, mode: ControlMode) -> None:
         self.mode = mode
+        self._dq = np.zeros(self.n_joints)
         self._q_cmd = self.q.copy()  # any new mode starts holding where the arm is
 
     def set_command(self, q: np.ndarray) -> None:
@@ -119,6 +125,7 @@ class SimWorld:
         return self.q + (self.rng.normal(0.0, s, self.n_joints) if s > 0 else 0.0)
 
     def step(self, dt: float) -> None:
+        q0 = self.q
         if self.mode is ControlMode.POSITION:
             lag = self.noise.lag_s
             a = 1.0 if lag <= 0 else 1.0 - np.exp(-dt / lag)
@@ -127,6 +134,9 @@ class SimWorld:
             self._person(dt)
             self._q_cmd = self.q.copy()
         self.time += dt
+        self._dq = (self.q - q0) / dt if dt > 0 else np.zeros(self.n_joints)
+        self._dt = dt
+        self.stepped_at = time.monotonic()
 
     def _person(self, dt: float) -> None:
         """A person pushes the pad towards the tip until they feel the contact."""
@@ -142,9 +152,9 @@ class SimWorld:
 
     # ------------------------------------------------------------------ the contact
 
-    def tip_in_sensor(self) -> np.ndarray:
-        """The tip in the sensor frame (truth)."""
-        g_T_s = self.arm.fk(self.q) @ self.e_T_s
+    def tip_in_sensor(self, q: np.ndarray | None = None) -> np.ndarray:
+        """The tip in the sensor frame (truth), with the arm at ``q`` (default: its state)."""
+        g_T_s = self.arm.fk(self.q if q is None else q) @ self.e_T_s
         return (inv_T(g_T_s) @ np.append(self.tip, 1.0))[:3]
 
     def contact_force(self) -> float:
@@ -155,7 +165,25 @@ class SimWorld:
 
     def taxel_raw(self) -> np.ndarray:
         """The pad's raw 12-bit readings, grid order (rows, cols)."""
-        p = self.tip_in_sensor()
+        return self._render(self.q)
+
+    def taxel_raw_at(self, wall_time: float) -> np.ndarray:
+        """The readings of a sensor sampling at ``wall_time`` (``time.monotonic``) on its own
+        clock, while the world is stepped in real time (the emulated KRC, every cycle).
+
+        The arm moves on between two steps, so the pad is rendered for it where it is at that
+        instant: moved on from the last step along that step's joint velocity (by at most a
+        step either way), not held where the step left it. A held world would show a sensor
+        sampling mid-cycle the arm of up to a cycle before the instant its timestamp names.
+        """
+        q = self.q
+        if self.stepped_at is not None and self._dt > 0:
+            ahead = min(self._dt, max(-self._dt, wall_time - self.stepped_at))
+            q = q + self._dq * ahead
+        return self._render(q)
+
+    def _render(self, q: np.ndarray) -> np.ndarray:
+        p = self.tip_in_sensor(q)
         img = self.baseline.copy()
         if p[2] < 0 and np.all(np.abs(p[:2]) <= self._half) and p[2] > -0.01:
             units = (-p[2] / self.compliance) * self.units_per_n
