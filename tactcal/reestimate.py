@@ -15,6 +15,7 @@ from pathlib import Path
 from tactcal import __version__
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.kinematics import ArmModel
+from tactcal.pairing import PosePairing
 from tactcal.procedure import tool_frame
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.session import SessionEvent, open_session
@@ -35,6 +36,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
     est = CalibrationEstimator(sp, pp.estimators, pp.teach_in,
                                float(meta.get("velocity_noise_m_s", 0.0)),
                                int(meta.get("noise_seed", 0)))
+    pairing = PosePairing()  # as the live loop pairs frames with poses
     open_phase = False
     for item in session.samples():
         if isinstance(item, SessionEvent):
@@ -45,10 +47,11 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
                 est.end()
                 open_phase = False
             continue
-        host_time, q, pressure = item
-        contact = NO_CONTACT if pressure is None else fx(pressure)
+        host_time, q, frame = item
+        contact = NO_CONTACT if frame is None else fx(frame.pressure)
         # forward kinematics alone (no Jacobian): the same placements, bit for bit
-        est.observe(host_time, arm.fk(q).copy(), contact)
+        pairing.add(host_time, arm.fk(q))
+        est.observe(*pairing.pair(frame), contact)
     if open_phase:
         est.end()  # a recording cut short: use what the last phase saw
     try:

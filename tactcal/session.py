@@ -45,7 +45,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -293,12 +293,20 @@ def _skip_str(d: bytes, o: int) -> int:
     return o + 4 + n
 
 
-def frame_essentials(data: bytes) -> tuple[int, np.ndarray]:
-    """(seq, pressure image) of a frame; the image is a read-only view of ``data``."""
+class FrameSample(NamedTuple):
+    """What re-estimation reads of a tactile frame: its times and its pressure image."""
+
+    host_time: float
+    device_time: float
+    pressure: np.ndarray
+
+
+def frame_essentials(data: bytes) -> tuple[int, FrameSample]:
+    """(seq, sample) of a frame; the image is a read-only view of ``data``."""
     d = data
     if d[:2] != b"\x00\x01":
         raise ValueError("not little-endian CDR")
-    (seq,) = _I64.unpack_from(d, 20)
+    host_time, device_time, seq = _DDQ.unpack_from(d, 4)
     rows, cols, n = struct.unpack_from("<HHI", d, 28)
     if n != rows * cols:
         raise ValueError("frame size does not match its grid")
@@ -307,12 +315,14 @@ def frame_essentials(data: bytes) -> tuple[int, np.ndarray]:
     (n32,) = _U32.unpack_from(d, o)
     o += 4
     if n32:
-        return seq, np.frombuffer(d, "<f4", n32, o).reshape(rows, cols)
+        return seq, FrameSample(host_time, device_time,
+                                np.frombuffer(d, "<f4", n32, o).reshape(rows, cols))
     o += -o & 3
     (n64,) = _U32.unpack_from(d, o)
     o += 4
     o += -(o - 4) & 7
-    return seq, np.frombuffer(d, "<f8", n64, o).reshape(rows, cols)
+    return seq, FrameSample(host_time, device_time,
+                            np.frombuffer(d, "<f8", n64, o).reshape(rows, cols))
 
 
 def _quat_xyzw(R: np.ndarray) -> np.ndarray:
@@ -657,10 +667,10 @@ class Session:
         """Ticks (as from :meth:`ticks`) and events interleaved as they were recorded."""
         return self._iter(events=True)
 
-    def samples(self) -> Iterator[tuple[float, np.ndarray, np.ndarray | None] | SessionEvent]:
-        """What re-estimation needs, fast: (host time, measured joints, pressure image the
-        tick used, or None) per tick, with the events, in recorded order. Arrays are
-        read-only views of the file's bytes."""
+    def samples(self) -> Iterator[tuple[float, np.ndarray, FrameSample | None] | SessionEvent]:
+        """What re-estimation needs, fast: (host time, measured joints, the frame the tick
+        used as a :class:`FrameSample`, or None) per tick, with the events, in recorded
+        order. Arrays are read-only views of the file's bytes."""
         return self._iter(events=True, lean=True)  # type: ignore[return-value]
 
     def _iter(self, events: bool, lean: bool = False) -> Iterator[tuple | SessionEvent]:
