@@ -253,76 +253,12 @@ def decode_frame(data: bytes) -> TactileFrame:
     return TactileFrame(host_time, device_time, seq, raw, pressure.reshape(rows, cols))
 
 
-def tick_essentials(data: bytes) -> tuple[float, np.ndarray, int]:
-    """(host time, measured joints, frame seq) of a tick: what re-estimation reads.
-
-    The same layout as :func:`decode_tick`, walked without building the state;
-    ``q`` is a read-only view of ``data``.
-    """
-    d = data
-    if d[:2] != b"\x00\x01":
-        raise ValueError("not little-endian CDR")
-    (host_time,) = _F64.unpack_from(d, 4)
-    (n,) = _U32.unpack_from(d, 20)
-    q = np.frombuffer(d, "<f8", n, 28) if n else np.empty(0)
-    o = 28 + 8 * n if n else 24
-    o, _ = _skip_f8s(d, o)  # q_cmd_robot
-    o, _ = _skip_f8s(d, o + 1)  # has_cmd, q_cmd
-    o = _skip_str(d, o)  # mode
-    o = _skip_str(d, _skip_str(d, o + 2))  # quality, power; error; phase
-    o += -(o - 4) & 7
-    (seq,) = _I64.unpack_from(d, o)
-    return host_time, q, seq
-
-
-def _skip_f8s(d: bytes, o: int) -> tuple[int, int]:
-    o += -o & 3
-    (n,) = _U32.unpack_from(d, o)
-    o += 4
-    if n == 0:
-        return o, 0
-    o += -(o - 4) & 7
-    return o + 8 * n, n
-
-
-def _skip_str(d: bytes, o: int) -> int:
-    o += -o & 3
-    (n,) = _U32.unpack_from(d, o)
-    if o + 4 + n > len(d):
-        raise ValueError("string runs past the message")
-    return o + 4 + n
-
-
 class FrameSample(NamedTuple):
     """What re-estimation reads of a tactile frame: its times and its pressure image."""
 
     host_time: float
     device_time: float
     pressure: np.ndarray
-
-
-def frame_essentials(data: bytes) -> tuple[int, FrameSample]:
-    """(seq, sample) of a frame; the image is a read-only view of ``data``."""
-    d = data
-    if d[:2] != b"\x00\x01":
-        raise ValueError("not little-endian CDR")
-    host_time, device_time, seq = _DDQ.unpack_from(d, 4)
-    rows, cols, n = struct.unpack_from("<HHI", d, 28)
-    if n != rows * cols:
-        raise ValueError("frame size does not match its grid")
-    o = 36 + 2 * n
-    o += -o & 3
-    (n32,) = _U32.unpack_from(d, o)
-    o += 4
-    if n32:
-        return seq, FrameSample(host_time, device_time,
-                                np.frombuffer(d, "<f4", n32, o).reshape(rows, cols))
-    o += -o & 3
-    (n64,) = _U32.unpack_from(d, o)
-    o += 4
-    o += -(o - 4) & 7
-    return seq, FrameSample(host_time, device_time,
-                            np.frombuffer(d, "<f8", n64, o).reshape(rows, cols))
 
 
 def _quat_xyzw(R: np.ndarray) -> np.ndarray:
@@ -641,7 +577,7 @@ class Session:
         self.notes: list[str] = []  # harmless oddities (e.g. a damaged summary section)
         self._data = b""
         # (start, end) of each sound chunk body, and its tick/frame payload spans
-        self._segments: list[tuple[int, int, list[int]]] = []
+        self._segments: list[tuple[int, int, np.ndarray]] = []
         # decompressed chunks kept from the scan (up to _KEEP_BYTES), so reading them again
         # does not decompress them again
         self._records: dict[int, bytes] = {}
@@ -670,26 +606,65 @@ class Session:
     def samples(self) -> Iterator[tuple[float, np.ndarray, FrameSample | None] | SessionEvent]:
         """What re-estimation needs, fast: (host time, measured joints, the frame the tick
         used as a :class:`FrameSample`, or None) per tick, with the events, in recorded
-        order. Arrays are read-only views of the file's bytes."""
-        return self._iter(events=True, lean=True)  # type: ignore[return-value]
+        order. The joints are a row of a per-chunk array, the pressure a read-only view of the
+        file's bytes; payloads are decoded a chunk at a time (:func:`tactcal.mcap_walk.essentials`)."""
+        from tactcal.mcap_walk import essentials
 
-    def _iter(self, events: bool, lean: bool = False) -> Iterator[tuple | SessionEvent]:
-        frames: dict[int, Any] = {}
+        try:
+            frames: dict[int, FrameSample] = {}
+            for start, end, spans in self._segments:
+                buf = self._chunk(start, end)
+                kinds = spans[:, 2]
+                ticks = np.flatnonzero(kinds == 0)
+                m = len(spans)
+                n_joints = _U32.unpack_from(buf, int(spans[ticks[0], 0]) + 20)[0] if len(ticks) else 0
+                qs, seqs = np.empty((m, n_joints)), np.zeros(m, np.int64)
+                times, data = np.zeros((m, 2)), np.zeros((m, 5), np.int64)
+                if essentials(np.frombuffer(buf, np.uint8), spans, n_joints, qs, seqs, times,
+                              data) >= 0:
+                    raise SessionError(f"recording {self.path}: a tick or frame message does not "
+                                       "decode; the file is damaged")
+                for i, kind in enumerate(kinds.tolist()):
+                    if kind == 1:
+                        off, count, width, rows, cols = data[i].tolist()
+                        pressure = np.frombuffer(buf, "<f4" if width == 4 else "<f8", count,
+                                                 off).reshape(rows, cols)
+                        frames[int(seqs[i])] = FrameSample(times[i, 0], times[i, 1], pressure)
+                        if len(frames) > 64:  # ticks use the newest frame; keep a few, not all
+                            del frames[next(iter(frames))]
+                    elif kind == 2:
+                        yield _event(json.loads(buf[spans[i, 0]:spans[i, 1]]))
+                    else:
+                        seq = int(seqs[i])
+                        frame = None
+                        if seq >= 0:
+                            frame = frames.get(seq)
+                            if frame is None:
+                                raise SessionError(
+                                    f"recording {self.path}: tick at t={times[i, 0]:.3f} s "
+                                    f"names tactile frame {seq}, which is not recorded")
+                        yield float(times[i, 0]), qs[i], frame
+        except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError) as exc:
+            if isinstance(exc, SessionError):
+                raise
+            raise SessionError(f"recording {self.path}: a tick or frame message does not decode "
+                               f"({type(exc).__name__}); the file is damaged") from None
+
+    def _chunk(self, start: int, end: int) -> bytes:
+        buf = self._records.get(start)
+        return buf if buf is not None else _chunk_records(self._data, start, end,
+                                                          check_crc=False)
+
+    def _iter(self, events: bool) -> Iterator[tuple | SessionEvent]:
+        frames: dict[int, TactileFrame] = {}
         try:
             for start, end, spans in self._segments:
-                buf = self._records.get(start)
-                if buf is None:
-                    buf = _chunk_records(self._data, start, end, check_crc=False)
-                for i in range(0, len(spans), 3):
-                    kind = spans[i + 2]
-                    payload = buf[spans[i]:spans[i + 1]]
+                buf = self._chunk(start, end)
+                for a, b, kind in spans.tolist():
+                    payload = buf[a:b]
                     if kind == 1:
-                        if lean:
-                            seq, frame = frame_essentials(payload)
-                        else:
-                            frame = decode_frame(payload)
-                            seq = frame.seq
-                        frames[seq] = frame
+                        frame = decode_frame(payload)
+                        frames[frame.seq] = frame
                         if len(frames) > 64:  # ticks use the newest frame; keep a few, not all
                             del frames[next(iter(frames))]
                         continue
@@ -697,19 +672,15 @@ class Session:
                         if events:
                             yield _event(json.loads(payload))
                         continue
-                    if lean:
-                        host_time, q, seq = tick_essentials(payload)
-                    else:
-                        state, q_cmd, phase, seq = decode_tick(payload)
-                        host_time = state.host_time
+                    state, q_cmd, phase, seq = decode_tick(payload)
                     frame = None
                     if seq >= 0:
                         frame = frames.get(seq)
                         if frame is None:
                             raise SessionError(
-                                f"recording {self.path}: tick at t={host_time:.3f} s "
+                                f"recording {self.path}: tick at t={state.host_time:.3f} s "
                                 f"names tactile frame {seq}, which is not recorded")
-                    yield (host_time, q, frame) if lean else (state, frame, q_cmd, phase)
+                    yield state, frame, q_cmd, phase
         except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError) as exc:
             if isinstance(exc, SessionError):
                 raise
@@ -785,7 +756,8 @@ class _Scanner:
         self.s = session
         self.schemas: dict[int, str] = {}
         self.channels: dict[int, tuple[str, int]] = {}  # id -> (topic, schema id)
-        self.last_seq: dict[int, int] = {}
+        self.seqs = np.full(2, -1, np.int64)  # last sequence number: tick, frame channel
+        self.skip = np.zeros(1 << 16, np.bool_)  # channels whose messages the walk steps over
         self.tick_ch = self.frame_ch = -1
         self.kept = 0  # bytes of decompressed chunks kept for reading
 
@@ -847,55 +819,50 @@ class _Scanner:
                 return None
             return problem
 
-    def _area(self, buf: bytes, Schema: Any, Channel: Any, RDS: Any) -> list[int]:
+    def _area(self, buf: bytes, Schema: Any, Channel: Any, RDS: Any) -> np.ndarray:
         """Check one chunk's records; count it into the session only if all of it is sound.
 
-        Returns the spans (start, end, is_frame) of its tick and frame payloads.
+        Returns the spans (start, end, kind: 0 tick, 1 frame, 2 event) of its payloads,
+        in recorded order, as an (n, 3) array. Ticks and frames are walked by the
+        compiled :func:`tactcal.mcap_walk.walk`; every other record here.
         """
+        from tactcal import mcap_walk as W
+
         s = self.s
-        spans: list[int] = []
         meta: list[tuple[str, bytes]] = []
-        n_ticks = n_frames = 0
-        t0, t1 = s.t_start, s.t_end
-        tick_ch, frame_ch = self.tick_ch, self.frame_ch
-        last_seq = self.last_seq
-        p, n = 0, len(buf)
+        arr = np.frombuffer(buf, np.uint8)
+        cap = len(buf) // W.MSG_HEAD + 1
+        spans = np.empty((cap, 3), np.int64)
+        times = np.full(cap, np.nan)
+        rows = 0
+        seqs = self.seqs
+        p = 0
         unpack = _REC_MSG.unpack_from
-        while p < n:
-            if p + 9 > n:
-                raise _Damage("record header cut short inside a chunk")
+        while True:
+            code, p, rows, ch, expect = W.walk(arr, p, self.tick_ch, self.frame_ch, self.skip,
+                                               seqs, spans, rows, times)
+            if code == W.DONE:
+                break
+            if code != W.OTHER:
+                if code == W.GAP:
+                    seq = unpack(buf, p)[3]
+                    raise _Damage(f"{self.channels[ch][0]} messages {expect}..{seq - 1} missing")
+                raise _Damage({W.CUT_HEADER: "record header cut short inside a chunk",
+                               W.TOO_LONG: "record longer than its chunk",
+                               W.CUT_MESSAGE: "message record cut short",
+                               W.CUT_TICK: "tick message cut short"}[code])
             op, ln = _REC.unpack_from(buf, p)
             q = p + 9 + ln
-            if q > n:
-                raise _Damage("record longer than its chunk")
             if op == _OP_MESSAGE:
-                if ln < 22:
-                    raise _Damage("message record cut short")
-                _, _, ch, seq = unpack(buf, p)
-                if ch == tick_ch or ch == frame_ch:
-                    prev = last_seq.get(ch)
-                    if prev is not None and seq != prev + 1:
-                        raise _Damage(f"{self.channels[ch][0]} messages {prev + 1}..{seq - 1} "
-                                      "missing")
-                    last_seq[ch] = seq
-                    spans += (p + 31, q, 1 if ch == frame_ch else 0)
-                    if ch == tick_ch:
-                        if p + 31 + 12 > q:
-                            raise _Damage("tick message cut short")
-                        t1 = _F64.unpack_from(buf, p + 35)[0]
-                        if n_ticks == 0 and s.n_ticks == 0:
-                            t0 = t1
-                        n_ticks += 1
-                    else:
-                        n_frames += 1
-                else:
-                    topic = self.channels.get(ch, ("",))[0]
-                    if ch not in self.channels:
-                        raise _Damage(f"message on unknown channel {ch}")
-                    if topic in (TOPIC_META, TOPIC_EVENTS, TOPIC_TRUTH):
-                        meta.append((topic, buf[p + 31:q]))
-                        if topic == TOPIC_EVENTS:
-                            spans += (p + 31, q, 2)
+                _, _, ch, _ = unpack(buf, p)
+                if ch not in self.channels:
+                    raise _Damage(f"message on unknown channel {ch}")
+                topic = self.channels[ch][0]
+                if topic in (TOPIC_META, TOPIC_EVENTS, TOPIC_TRUTH):
+                    meta.append((topic, buf[p + 31:q]))
+                    if topic == TOPIC_EVENTS:
+                        spans[rows] = (p + 31, q, 2)
+                        rows += 1
             elif op == _OP_SCHEMA:
                 sc = Schema.read(RDS(io.BytesIO(buf[p + 9:q])))
                 self.schemas[sc.id] = sc.name
@@ -903,10 +870,22 @@ class _Scanner:
                 c = Channel.read(RDS(io.BytesIO(buf[p + 9:q])))
                 self.channels[c.id] = (c.topic, c.schema_id)
                 if c.topic == TOPIC_TICK:
-                    tick_ch = self.tick_ch = c.id
+                    self.tick_ch = c.id
                 elif c.topic == TOPIC_FRAME:
-                    frame_ch = self.frame_ch = c.id
+                    self.frame_ch = c.id
+                # nothing of a reader's is on the other channels: the walk steps over them
+                self.skip[c.id] = c.topic not in (TOPIC_META, TOPIC_EVENTS, TOPIC_TRUTH,
+                                                  TOPIC_TICK, TOPIC_FRAME)
             p = q
+        spans = spans[:rows]
+        kinds = spans[:, 2]
+        tick_times = times[:rows][kinds == 0]
+        n_ticks, n_frames = len(tick_times), int(np.count_nonzero(kinds == 1))
+        t0, t1 = s.t_start, s.t_end
+        if n_ticks:
+            t1 = float(tick_times[-1])
+            if s.n_ticks == 0:
+                t0 = float(tick_times[0])
         parsed: dict[str, list[dict]] = {TOPIC_META: [], TOPIC_EVENTS: [], TOPIC_TRUTH: []}
         for topic, payload in meta:
             try:

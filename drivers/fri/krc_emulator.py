@@ -357,7 +357,10 @@ class EmulatedKrc:
                 now = time.monotonic()
                 if now > t_next + self.cycle_s:  # we fell behind: skip, do not burst
                     self.overruns += 1
-                    t_next = now
+                    skipped = int((now - t_next) / self.cycle_s)
+                    with self._ctl:  # the KRC's clock (its packets' timestamp) keeps real time
+                        self._tick += skipped
+                    t_next += skipped * self.cycle_s
         except OSError:
             if not self._stop.is_set():
                 raise
