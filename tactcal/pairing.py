@@ -28,9 +28,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from tactcal.devices import TactileFrame
-from tactcal.frames import skew
 
 MAX_DRIFT = 2e-4  # s per s: ten times a typical crystal's 20 ppm
 RESYNC_S = 0.05  # a device clock this far behind its envelope was reset: start over
@@ -114,23 +114,30 @@ class PosePairing:
 def interpolate(ta: float, Ta: np.ndarray, tb: float, Tb: np.ndarray, t: float) -> np.ndarray:
     """The pose at ``t`` between ``Ta`` (at ``ta``) and ``Tb`` (at ``tb``): linear in the
     position, along the geodesic in the rotation."""
+    return _interpolate(float(ta), np.ascontiguousarray(Ta, np.float64), float(tb),
+                        np.ascontiguousarray(Tb, np.float64), float(t))
+
+
+@njit(cache=True, nogil=True)
+def _interpolate(ta, Ta, tb, Tb, t):  # noqa: ANN001, ANN202
+    """interpolate's arithmetic, compiled: it runs on every tick, live and in a replay.
+
+    The rotation between the two ticks is small: its fraction by Rodrigues."""
     span = tb - ta
     s = 0.0 if span <= 0 else min(1.0, max(0.0, (t - ta) / span))
+    Ra = np.ascontiguousarray(Ta[:3, :3])  # contiguous operands: BLAS, not a generic loop
+    R = np.ascontiguousarray(Ra.T) @ np.ascontiguousarray(Tb[:3, :3])
+    vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    sin2 = np.sqrt(vx * vx + vy * vy + vz * vz)  # 2 sin(theta)
+    F = np.eye(3)
+    if sin2 >= 1e-15:
+        theta = np.arctan2(0.5 * sin2, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0))
+        kx, ky, kz = vx / sin2, vy / sin2, vz / sin2
+        K = np.array([[0.0, -kz, ky], [kz, 0.0, -kx], [-ky, kx, 0.0]])
+        ang = s * theta
+        F = F + np.sin(ang) * K + (1.0 - np.cos(ang)) * (K @ K)
     T = np.eye(4)
-    Ra = Ta[:3, :3]
-    T[:3, :3] = Ra @ _fraction(Ra.T @ Tb[:3, :3], s)
-    T[:3, 3] = Ta[:3, 3] + s * (Tb[:3, 3] - Ta[:3, 3])
+    T[:3, :3] = Ra @ F
+    for i in range(3):
+        T[i, 3] = Ta[i, 3] + s * (Tb[i, 3] - Ta[i, 3])
     return T
-
-
-def _fraction(R: np.ndarray, s: float) -> np.ndarray:
-    """exp(s log R) for the small rotation between two ticks (Rodrigues; no SciPy objects on the
-    tick's path)."""
-    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    sin2 = float(np.linalg.norm(vee))  # 2 sin(theta)
-    if sin2 < 1e-15:
-        return np.eye(3)
-    theta = math.atan2(0.5 * sin2, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0))
-    K = skew(vee / sin2)
-    a = s * theta
-    return np.eye(3) + math.sin(a) * K + (1.0 - math.cos(a)) * (K @ K)
