@@ -635,20 +635,23 @@ class Session:
                     elif kind == 2:
                         yield _event(json.loads(buf[spans[i, 0]:spans[i, 1]]))
                     else:
-                        seq = int(seqs[i])
-                        frame = None
-                        if seq >= 0:
-                            frame = frames.get(seq)
-                            if frame is None:
-                                raise SessionError(
-                                    f"recording {self.path}: tick at t={times[i, 0]:.3f} s "
-                                    f"names tactile frame {seq}, which is not recorded")
-                        yield float(times[i, 0]), qs[i], frame
+                        t = float(times[i, 0])
+                        yield t, qs[i], self._used_frame(frames, int(seqs[i]), t)
         except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError) as exc:
             if isinstance(exc, SessionError):
                 raise
             raise SessionError(f"recording {self.path}: a tick or frame message does not decode "
                                f"({type(exc).__name__}); the file is damaged") from None
+
+    def _used_frame(self, frames: dict, seq: int, t: float) -> Any:
+        """The frame a tick at ``t`` names (None for seq -1); it must have been recorded."""
+        if seq < 0:
+            return None
+        frame = frames.get(seq)
+        if frame is None:
+            raise SessionError(f"recording {self.path}: tick at t={t:.3f} s names tactile "
+                               f"frame {seq}, which is not recorded")
+        return frame
 
     def _chunk(self, start: int, end: int) -> bytes:
         buf = self._records.get(start)
@@ -673,14 +676,7 @@ class Session:
                             yield _event(json.loads(payload))
                         continue
                     state, q_cmd, phase, seq = decode_tick(payload)
-                    frame = None
-                    if seq >= 0:
-                        frame = frames.get(seq)
-                        if frame is None:
-                            raise SessionError(
-                                f"recording {self.path}: tick at t={state.host_time:.3f} s "
-                                f"names tactile frame {seq}, which is not recorded")
-                    yield state, frame, q_cmd, phase
+                    yield state, self._used_frame(frames, seq, state.host_time), q_cmd, phase
         except (ValueError, KeyError, IndexError, struct.error, UnicodeDecodeError) as exc:
             if isinstance(exc, SessionError):
                 raise

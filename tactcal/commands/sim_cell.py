@@ -29,8 +29,24 @@ from pathlib import Path
 import typer
 
 from tactcal.cli import sim_app
-from tactcal.commands.common import err, print_json
-from tactcal.commands.sim_krc import _address
+from tactcal.commands.common import (
+    OPT_PROFILE,
+    OPT_SENSOR_PROFILE,
+    OPT_SIM_NOISE,
+    OPT_SIM_TOOL,
+    err,
+    print_json,
+)
+from tactcal.commands.sim_krc import (
+    OPT_BIND,
+    OPT_CYCLE_MS,
+    OPT_DURATION,
+    OPT_REMOTE,
+    OPT_RT_PRIORITY,
+    OPT_SEED,
+    _address,
+    check_emulator_options,
+)
 from tactcal.errors import InputError
 from tactcal.profile import load_robot, load_sensor
 
@@ -47,21 +63,18 @@ def _misses(text: str) -> tuple[int, int, int]:
 
 @sim_app.command("cell")
 def sim_cell(
-    remote: str = typer.Option("127.0.0.1:49938", "--remote",
-                               help="Where tactcal's FRI driver listens (fri://HOST:PORT)."),
-    bind: str = typer.Option("127.0.0.1:0", "--bind", help="The KRC's own UDP address."),
-    cycle_ms: float = typer.Option(4.0, "--cycle-ms", help="FRI cycle, 1 to 100 ms (friOpen)."),
-    duration: float = typer.Option(0.0, "--duration", help="Seconds to run; 0 = until Ctrl-C."),
-    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
-    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
-    seed: int = typer.Option(0, "--seed", help="Draws the simulated tool, object and person."),
-    noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
-    sim_tool: Path = typer.Option(None, "--sim-tool", help="The true tool, from a tool-frame "
-                                  "YAML."),
+    remote: str = OPT_REMOTE,
+    bind: str = OPT_BIND,
+    cycle_ms: float = OPT_CYCLE_MS,
+    duration: float = OPT_DURATION,
+    profile: str = OPT_PROFILE,
+    sensor_profile: str = OPT_SENSOR_PROFILE,
+    seed: int = OPT_SEED,
+    noise: str = OPT_SIM_NOISE,
+    sim_tool: Path = OPT_SIM_TOOL,
     quality_misses: str = typer.Option("1,5,20", "--quality-misses", help="Misses among the "
                                        "last 100 packets for PERFECT, OK, BAD (a KRC's: 1,5,20)."),
-    rt_priority: int = typer.Option(0, "--rt-priority", help="SCHED_FIFO priority of the KRC's "
-                                    "cycle (1..99; 0: off)."),
+    rt_priority: int = OPT_RT_PRIORITY,
 ) -> None:
     """Play a whole cell: a KRC and the tactile module over one simulated world."""
     from tactcal.commands.common import Setup, sim_world
@@ -69,12 +82,7 @@ def sim_cell(
     from tactcal.drivers.fri.krc_emulator import start_emulated_krc
     from tactcal.profile import load_procedure
 
-    if not 1.0 <= cycle_ms <= 100.0:
-        raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
-    if duration < 0:
-        raise InputError("--duration must be >= 0")
-    if not 0 <= rt_priority <= 99:
-        raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
+    check_emulator_options(cycle_ms, duration, rt_priority)
     misses = _misses(quality_misses)
     setup = Setup(load_robot(profile), load_sensor(sensor_profile), load_procedure("default"))
     world = sim_world(setup, seed, noise, sim_tool)

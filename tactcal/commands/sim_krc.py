@@ -11,9 +11,35 @@ import typer
 from rich.table import Table
 
 from tactcal.cli import sim_app
-from tactcal.commands.common import err, print_json
+from tactcal.commands.common import (
+    OPT_PROFILE,
+    OPT_SENSOR_PROFILE,
+    OPT_SIM_NOISE,
+    err,
+    print_json,
+)
 from tactcal.errors import InputError
 from tactcal.profile import load_robot, load_sensor
+
+# options `sim krc` and `sim cell` share
+OPT_REMOTE = typer.Option("127.0.0.1:49938", "--remote",
+                          help="Where tactcal's FRI driver listens (fri://HOST:PORT).")
+OPT_BIND = typer.Option("127.0.0.1:0", "--bind", help="The KRC's own UDP address.")
+OPT_CYCLE_MS = typer.Option(4.0, "--cycle-ms", help="FRI cycle, 1 to 100 ms (friOpen).")
+OPT_DURATION = typer.Option(0.0, "--duration", help="Seconds to run; 0 = until Ctrl-C.")
+OPT_SEED = typer.Option(0, "--seed", help="Draws the simulated tool, object and person.")
+OPT_RT_PRIORITY = typer.Option(0, "--rt-priority", help="Run the KRC's cycle under SCHED_FIFO "
+                               "at this priority (1..99; 0: off), as a real KRC runs in real "
+                               "time.")
+
+
+def check_emulator_options(cycle_ms: float, duration: float, rt_priority: int) -> None:
+    if not 1.0 <= cycle_ms <= 100.0:
+        raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
+    if duration < 0:
+        raise InputError("--duration must be >= 0")
+    if not 0 <= rt_priority <= 99:
+        raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
 
 
 def _address(text: str, what: str) -> tuple[str, int]:
@@ -25,35 +51,27 @@ def _address(text: str, what: str) -> tuple[str, int]:
 
 @sim_app.command("krc")
 def sim_krc(
-    remote: str = typer.Option("127.0.0.1:49938", "--remote",
-                               help="Where tactcal's FRI driver listens (fri://HOST:PORT)."),
-    bind: str = typer.Option("127.0.0.1:0", "--bind", help="The KRC's own UDP address."),
-    cycle_ms: float = typer.Option(4.0, "--cycle-ms", help="FRI cycle, 1 to 100 ms (friOpen)."),
-    duration: float = typer.Option(0.0, "--duration", help="Seconds to run; 0 = until Ctrl-C."),
-    profile: str = typer.Option("lwr4plus", "--profile", help="Robot profile (name or file)."),
-    sensor_profile: str = typer.Option("myrmex16", "--sensor-profile", help="Sensor profile."),
-    seed: int = typer.Option(0, "--seed", help="Draws the simulated tool, object and person."),
-    noise: str = typer.Option("realistic", "--sim-noise", help="none, paper or realistic."),
+    remote: str = OPT_REMOTE,
+    bind: str = OPT_BIND,
+    cycle_ms: float = OPT_CYCLE_MS,
+    duration: float = OPT_DURATION,
+    profile: str = OPT_PROFILE,
+    sensor_profile: str = OPT_SENSOR_PROFILE,
+    seed: int = OPT_SEED,
+    noise: str = OPT_SIM_NOISE,
     fault: list[str] = typer.Option([], "--fault", help="Wire fault NAME=P, repeatable: drop, "
                                     "delay, duplicate, reorder, corrupt, answer_drop (each a "
                                     "probability per packet), delay_cycles, seed."),
-    rt_priority: int = typer.Option(0, "--rt-priority", help="Run the KRC's cycle under "
-                                    "SCHED_FIFO at this priority (1..99; 0: off), as a real "
-                                    "KRC runs in real time."),
+    rt_priority: int = OPT_RT_PRIORITY,
     json_out: bool = typer.Option(False, "--json", help="Print the final statistics as JSON."),
 ) -> None:
     """Play a KRC running tactcal_fri.src: FRI packets at the cycle, handshake, faults."""
     from tactcal.drivers.fri.krc_emulator import KrcFaults, start_emulated_krc
     from tactcal.sim.world import NOISE_MODELS, SimWorld
 
-    if not 1.0 <= cycle_ms <= 100.0:
-        raise InputError(f"--cycle-ms {cycle_ms:g}: friOpen takes 1 to 100 ms")
-    if duration < 0:
-        raise InputError("--duration must be >= 0")
+    check_emulator_options(cycle_ms, duration, rt_priority)
     if noise not in NOISE_MODELS:
         raise InputError(f"--sim-noise: '{noise}' is not one of {', '.join(NOISE_MODELS)}")
-    if not 0 <= rt_priority <= 99:
-        raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
     faults = KrcFaults.parse(fault)
     rp, sp = load_robot(profile), load_sensor(sensor_profile)
     world = SimWorld(rp, sp, seed=seed, noise=noise)
