@@ -604,6 +604,17 @@ def test_real_time_priority_is_taken_and_given_back() -> None:
     assert not is_realtime()
 
 
+def test_the_open_driver_shortens_the_interpreter_switch_interval() -> None:
+    sys.setswitchinterval(0.005)  # Python's default: a busy thread may hold the lock 5 ms
+    rig = Rig()
+    try:
+        rig.robot.open()
+        assert sys.getswitchinterval() == pytest.approx(0.0005)
+    finally:
+        rig.close()
+    assert sys.getswitchinterval() == pytest.approx(0.005)
+
+
 def test_emulated_krc_judges_answers_by_kernel_arrival_stamps(rig: Rig) -> None:
     import sys as _sys
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import select
 import socket
 import struct
+import sys
 import time
 from typing import Any
 
@@ -52,6 +53,7 @@ _RING = 4096  # samples kept for the latency / cycle statistics
 _RESYNC_STALE = 20  # this many "stale" packets in a row: the KRC restarted, follow it
 _HOLD_S = 0.1  # a safe stop holds this long before asking for monitor mode
 _SETTLE_S = 0.1  # and answers this long in monitor mode so the KRL program sees request 0
+SWITCH_INTERVAL_S = 0.0005  # interpreter-lock switch interval while the driver is open
 _CONVERGE_TOL = 2e-4  # rad: gravity -> position waits until the command is on the arm (at
 # the tool, 2 mrad is over a millimetre, several newtons into 0.3 mm/N foam; encoders: ~2e-5)
 
@@ -116,6 +118,7 @@ class FriRobot:
         self.rt_priority = int(rt_priority)
         self.realtime = "off"  # what scheduling the answering thread got, for stats()
         self._rt_entered = False
+        self._old_switch: float | None = None
         self.krc = krc
         self.cycle_s = float(profile.fri_cycle_s)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -206,6 +209,11 @@ class FriRobot:
         """Wait for the KRC's first packet (monitor mode) and return it."""
         if self._opened:
             raise DeviceError("FRI: driver already open")
+        # other threads of this process (the sensor's reader, the recorder's writer) share the
+        # interpreter lock with the thread that answers; at Python's default 5 ms switch
+        # interval either could hold a 4 ms cycle's answer back past its deadline
+        self._old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._old_switch, SWITCH_INTERVAL_S))
         if self.rt_priority:
             done, msg = enter_realtime(self.rt_priority)
             if not done:
@@ -284,6 +292,9 @@ class FriRobot:
             pass
         finally:
             self.sock.close()
+            if self._old_switch is not None:
+                sys.setswitchinterval(self._old_switch)
+                self._old_switch = None
             if self._rt_entered:
                 leave_realtime()
                 self._rt_entered = False

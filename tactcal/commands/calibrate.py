@@ -264,7 +264,6 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
 # --wire: the simulated cell (world, emulated KRC and sensor) runs in a child process, as a
 # real cell is other computers; the controller's process keeps its interpreter lock to itself.
 # The KRC judges timing as a real one does (1 / 5 / 20 misses of 100 for PERFECT / OK / BAD).
-WIRE_SWITCH_INTERVAL_S = 0.0005  # the sensor's reader and the recorder share the tick's lock
 WIRE_START_TIMEOUT_S = 60.0
 
 
@@ -285,9 +284,6 @@ def _wire_devices(setup: Setup, info: dict | None, seed: int, noise: str,
     from tactcal.drivers.fri.krc_emulator import QUALITY_MISSES, quality_from_misses
     from tactcal.drivers.fri.wire import QUALITY_NAMES
 
-    old_switch = sys.getswitchinterval()
-    sys.setswitchinterval(WIRE_SWITCH_INTERVAL_S)
-    setup.stoppers.append(lambda: sys.setswitchinterval(old_switch))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port for our driver
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -341,7 +337,6 @@ def _wire_devices(setup: Setup, info: dict | None, seed: int, noise: str,
         k, p = final.get("krc", {}), final.get("sensor", {})
         strict = quality_from_misses(k.get("max_misses_cmd", 100), QUALITY_MISSES)
         return {
-            "switch_interval_s": WIRE_SWITCH_INTERVAL_S,
             "cell": "child process",
             "krc": {key: k.get(key) for key in (
                 "cycle_s", "quality_misses", "fell_back", "fallbacks", "errors",
