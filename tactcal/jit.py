@@ -21,6 +21,7 @@ def warm_up() -> None:
         return
     from tactcal.estimators.signals import contact_velocity, flange_velocity
     from tactcal.kinematics import JointLimits, bound_command, dls_velocity
+    from tactcal.pairing import interpolate
 
     n = 40
     t = np.arange(n) * 0.004
@@ -34,4 +35,7 @@ def warm_up() -> None:
     dls_velocity(J, q, np.zeros(6))
     dls_velocity(J, q, np.zeros(6), q_rest=q)
     bound_command(q, q, q, 0.004, JointLimits(q - 1.0, q + 1.0, 1.0, 1.0))
+    interpolate(0.0, np.eye(4), 0.004, np.eye(4), 0.002)
+    # the contact features warm themselves per extractor (FeatureExtractor.__init__); the
+    # session reader's kernels run offline only
     _done = True

@@ -147,7 +147,8 @@ class FeatureExtractor:
         self._newton_per_unit = float(profile.newton_per_unit)
         self._min_force = float(profile.min_contact_force_n)
         self._shape = shape
-        self(np.zeros(shape, np.float32))  # compile (or load the cache) now, not in the loop
+        for dtype in (np.float32, np.float64):  # compile (or load the cache) now, not in a loop
+            self(np.zeros(shape, dtype))
 
     def __call__(self, pressure: np.ndarray) -> Contact:
         if pressure.shape != self._shape:  # the kernel does not check its bounds
