@@ -119,12 +119,15 @@ def bench_reestimation(path: Path) -> dict:
     rp = load_robot(meta["robot"]["name"])
     sp = load_sensor(meta["sensor"]["name"])
     pp = load_procedure(meta["procedure"]["name"])
-    t0 = time.perf_counter()
-    _, _, info = reestimate(path, rp, sp, pp)
-    dt = time.perf_counter() - t0
+    runs = []
+    for _ in range(2):  # the first also loads (or, once per install, compiles) the kernels
+        t0 = time.perf_counter()
+        _, _, info = reestimate(path, rp, sp, pp)
+        runs.append(time.perf_counter() - t0)
+    dt = runs[1]
     recorded = open_session(path).duration_s
-    return {"reestimate_s": dt, "recorded_s": recorded, "x_realtime": recorded / dt,
-            "ticks": info["ticks"]}
+    return {"reestimate_s": dt, "first_reestimate_s": runs[0], "recorded_s": recorded,
+            "x_realtime": recorded / dt, "ticks": info["ticks"]}
 
 
 @bench_app.command("replay")
@@ -155,7 +158,8 @@ def replay_command(
         full = bench_reestimation(file)
         typer.echo(f"re-estimation  {full['reestimate_s']:.2f} s for the whole session: "
                    f"{full['x_realtime']:.1f} x real time (read, features, kinematics, "
-                   "estimators, batch refinement)")
+                   "estimators, batch refinement; the first run in this process, which also "
+                   f"loads the compiled kernels: {full['first_reestimate_s']:.2f} s)")
     if timings:
         typer.echo(f"recorder.tick  p50 {timings['tick_call_p50_s'] * 1e6:.1f} us, "
                    f"p99 {timings['tick_call_p99_s'] * 1e6:.1f} us, "
