@@ -12,6 +12,9 @@ The servo turns a :class:`ServoGoal` into a flange twist in world axes:
   so that the estimated contact point x_c stands still; the better the
   estimate, the less the contact wanders (the self-learning part).
 
+Over the profile's Cartesian speed caps the whole twist is scaled down, not
+its linear and angular parts each on their own, so a pivot stays a pivot.
+
 Then damped least squares gives joint velocities, integrated on the previous
 command and bounded by acceleration, velocity and position limits.
 """
@@ -77,12 +80,12 @@ class TactileServo:
             x_c = p_e + R_e @ (r_es + R_es @ c)
             d = x_c - p_e
             v -= (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
+        # one scale for the whole twist: its direction is kept, and with it the pivot (a
+        # translation slowed apart from its rotation would drag the contact over the pad)
         lin, ang = np.linalg.norm(v), np.linalg.norm(w)
-        if lin > self.robot.max_linear_speed_m_s:
-            v *= self.robot.max_linear_speed_m_s / lin
-        if ang > self.robot.max_angular_speed_rad_s:
-            w *= self.robot.max_angular_speed_rad_s / ang
-        self._twist[:3], self._twist[3:] = v, w
+        scale = min(1.0, self.robot.max_linear_speed_m_s / lin if lin > 0 else 1.0,
+                    self.robot.max_angular_speed_rad_s / ang if ang > 0 else 1.0)
+        self._twist[:3], self._twist[3:] = v * scale, w * scale
         return self._twist
 
     def step(self, J: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
