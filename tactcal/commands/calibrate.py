@@ -315,7 +315,10 @@ def _wire_devices(setup: Setup, info: dict | None, seed: int, noise: str,
             child.wait()
         reader.join(timeout=5)
         if len(lines) > 1:
-            final.update(json.loads(lines[-1]))
+            try:
+                final.update(json.loads(lines[-1]))
+            except ValueError:
+                pass  # the cell died without its statistics: --json reports none
         errfile.close()
 
     setup.stoppers.append(stop)
@@ -327,7 +330,11 @@ def _wire_devices(setup: Setup, info: dict | None, seed: int, noise: str,
         why = errfile.read().strip().splitlines()[-1:]
         stop()
         raise DeviceError(f"--wire: the simulated cell did not start ({''.join(why) or 'no reply'})")
-    hello = json.loads(lines[0])
+    try:
+        hello = json.loads(lines[0])
+    except ValueError:
+        stop()
+        raise DeviceError(f"--wire: the simulated cell answered {lines[0][:80]!r}") from None
     truth = setup.world.truth()
     if not np.allclose(hello["truth"]["e_T_s"], truth["e_T_s"], rtol=0, atol=1e-12):
         stop()
