@@ -163,7 +163,6 @@ def encode_tick(host_time: float, robot_time: float, q: np.ndarray, q_cmd_robot:
 
 
 _U32 = struct.Struct("<I")
-_F64 = struct.Struct("<d")
 _I64 = struct.Struct("<q")
 _DD = struct.Struct("<dd")
 _DDQ = struct.Struct("<ddq")
