@@ -19,7 +19,7 @@ Options (on either URL; both must agree where both give one):
 ``rate=R``      pace by the recorded clock, R times real time (default 0: as fast as possible)
 ``partial=1``   use the readable part of a truncated or damaged file
 
-At the end, ``read()`` raises :class:`tactcal.session.EndOfRecording` (a
+At the end, ``read()`` raises :class:`tactcal.recording.EndOfRecording` (a
 :class:`~tactcal.errors.DeviceError`). A sensor replayed without a replay
 robot advances one tick per ``latest()`` call and keeps its last frame at the
 end (it goes stale, as a sensor that stopped would).
@@ -35,9 +35,15 @@ from pathlib import Path
 import numpy as np
 
 from tactcal.devices import ControlMode, RobotState, TactileFrame
-from tactcal.recording import STATE_EVENT, state_from_record
+from tactcal.recording import (
+    STATE_EVENT,
+    EndOfRecording,
+    Session,
+    SessionEvent,
+    open_session,
+    state_from_record,
+)
 from tactcal.registry import DeviceContext, UrlError, split_url
-from tactcal.session import EndOfRecording, Session, SessionEvent, open_session
 
 _OPTIONS = {"rate", "partial"}
 

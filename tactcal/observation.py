@@ -22,7 +22,7 @@ from tactcal.tactile import NO_CONTACT, Contact, FeatureExtractor
 from tactcal.taxel_health import TaxelHealth
 
 if TYPE_CHECKING:  # the recording reader's lean frame; the loop does not import the reader
-    from tactcal.session import FrameSample
+    from tactcal.recording import FrameSample
 
 
 class PhaseSink(Protocol):

@@ -24,7 +24,7 @@ from tactcal.kinematics import ArmModel
 from tactcal.observation import Observer
 from tactcal.procedure import tool_frame
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
-from tactcal.session import SessionEvent, open_session
+from tactcal.recording import SessionEvent, open_session
 from tactcal.toolframe import ToolFrame
 from tactcal.validity import check_calibration_recording, check_frame, check_session, session_end
 

@@ -153,7 +153,7 @@ def open_recording(path: str | Path, force_record: bool, setup: Setup, command: 
     in simulation, the truth in its own channel that no estimator reads. ``force_record``
     replaces an existing file (a recording is a run's only copy: never by default)."""
     from tactcal.kinematics import ArmModel
-    from tactcal.session import McapRecorder
+    from tactcal.recording import McapRecorder
 
     rec = McapRecorder(path, force=force_record, joint_names=setup.robot_profile.joints,
                        flange_pose=ArmModel(setup.robot_profile).fk, robot=setup.robot_profile)
@@ -175,7 +175,7 @@ def close_run(setup: Setup, rec: Recorder, warn: Callable[[str], None] = _stderr
     """Close the devices, then the recording (even if closing a device failed or a stop signal
     came meanwhile). A recording that failed (a full disk) costs the run nothing: it is a
     warning, and the text is returned for the frame's provenance."""
-    from tactcal.session import RecordingError
+    from tactcal.recording import RecordingError
     from tactcal.stopsignals import deferred
 
     with deferred():  # a stop signal now must not leave the recording without its footer

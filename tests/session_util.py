@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from tactcal.devices import ControlMode, RobotState, TactileFrame
-from tactcal.session import McapRecorder
+from tactcal.recording import McapRecorder
 
 MODES = list(ControlMode)
 
@@ -98,3 +98,4 @@ def record_in_small_chunks(path: Path, n: int, seed: int) -> list[tuple]:
             rec.event(t[0].host_time, "mark", str(i))
     rec.close()
     return ticks
+

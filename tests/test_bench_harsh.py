@@ -40,7 +40,7 @@ def test_calibrate_reports_what_the_harsh_world_drew(tmp_path):
     assert h["kinematics"]["origin_max_m"] > 0 and 0 < h["tip_radius_m"] < 1e-3
     assert {"slip", "foam", "taxels", "latency_base_s", "flange_error_home_m"} <= set(h)
     assert "harsh world drew:" in r.stderr and "tip radius" in r.stderr
-    from tactcal.session import open_session
+    from tactcal.recording import open_session
 
     truths = open_session(tmp_path / "run.mcap").truth()
     # at the start what was drawn; at the end the same and what of the slip happened

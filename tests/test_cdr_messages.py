@@ -1,17 +1,17 @@
-"""Every message a recording carries, encoded by tactcal's CDR writer, decodes with mcap_ros2
-from the schema text written beside it: field for field, floats exactly."""
+"""The recording's ROS views and its tick and frame as the recorder builds them (stamps,
+image encodings, the optional command, the pressure's precision) decode with mcap_ros2 from
+the schema text written beside them. Every message's own round trip over arbitrary field
+values is tests/test_recording_messages.py."""
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tactcal import cdr
-from tactcal.session import encode_frame, encode_tick
+from tactcal.recording import cdr
+from tactcal.recording.writer import encode_frame, encode_tick
 
 decoder = pytest.importorskip("mcap_ros2.decoder")
 records = pytest.importorskip("mcap.records")
@@ -33,30 +33,11 @@ def stamp_ok(header, t: float) -> bool:
 
 
 @settings(max_examples=60, deadline=None)
-@given(t=stamps, kind=text, what=text, data=st.dictionaries(text, floats, max_size=3))
-def test_event(t, kind, what, data):
-    blob = json.dumps(data) if data else ""
-    m = decode(cdr.EVENT_NAME, cdr.EVENT_SCHEMA, cdr.event(t, kind, what, blob))
-    assert (m.host_time, m.kind, m.text, m.data_json) == (t, kind, what, blob)
-    assert cdr.read_event(cdr.event(t, kind, what, blob)) == (t, kind, what, blob)
-
-
-@settings(max_examples=40, deadline=None)
-@given(payload=text)
-def test_metadata_and_truth(payload):
-    for name, schema in ((cdr.METADATA_NAME, cdr.METADATA_SCHEMA),
-                         (cdr.SIM_TRUTH_NAME, cdr.SIM_TRUTH_SCHEMA)):
-        assert decode(name, schema, cdr.json_record(payload)).json == payload
-    assert cdr.read_json_record(cdr.json_record(payload)) == payload
-    assert decode(cdr.STRING_NAME, cdr.STRING_SCHEMA, cdr.string(payload)).data == payload
-
-
-@settings(max_examples=60, deadline=None)
 @given(t=stamps, frames=st.lists(st.tuples(text, text, st.lists(floats, min_size=7, max_size=7)),
                                  max_size=3))
 def test_tf_message(t, frames):
     tfs = [(p, c, np.array(v[:3]), np.array(v[3:])) for p, c, v in frames]
-    m = decode(cdr.TF_MESSAGE_NAME, cdr.TF_MESSAGE_SCHEMA, cdr.tf_message(t, tfs))
+    m = decode(cdr.TF_MESSAGE.name, cdr.TF_MESSAGE.schema, cdr.tf_message(t, tfs))
     assert len(m.transforms) == len(tfs)
     for got, (p, c, xyz, q) in zip(m.transforms, tfs, strict=True):
         tr, rot = got.transform.translation, got.transform.rotation
@@ -68,13 +49,13 @@ def test_tf_message(t, frames):
 @given(t=stamps, frame=text, v=st.lists(floats, min_size=7, max_size=7),
        names=st.lists(text, max_size=8))
 def test_pose_and_joint_state(t, frame, v, names):
-    m = decode(cdr.POSE_STAMPED_NAME, cdr.POSE_STAMPED_SCHEMA,
+    m = decode(cdr.POSE_STAMPED.name, cdr.POSE_STAMPED.schema,
                cdr.pose_stamped(t, frame, np.array(v[:3]), np.array(v[3:])))
     p, o = m.pose.position, m.pose.orientation
     assert m.header.frame_id == frame and stamp_ok(m.header, t)
     assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == v
     q = np.linspace(-3, 3, len(names))
-    js = decode(cdr.JOINT_STATE_NAME, cdr.JOINT_STATE_SCHEMA, cdr.joint_state(t, names, q))
+    js = decode(cdr.JOINT_STATE.name, cdr.JOINT_STATE.schema, cdr.joint_state(t, names, q))
     assert list(js.name) == names and list(js.position) == q.tolist()
 
 
@@ -83,15 +64,15 @@ def test_pose_and_joint_state(t, frame, v, names):
 def test_images_and_tactile_frame(rows, cols, seed):
     rng = np.random.default_rng(seed)
     raw = rng.integers(0, 4096, (rows, cols)).astype(np.uint16)
-    m16 = decode(cdr.IMAGE_NAME, cdr.IMAGE_SCHEMA, cdr.mono16_image(1.5, "tactile_tool", raw))
+    m16 = decode(cdr.IMAGE.name, cdr.IMAGE.schema, cdr.mono16_image(1.5, "tactile_tool", raw))
     assert (m16.height, m16.width, m16.encoding, m16.step) == (rows, cols, "mono16", 2 * cols)
     assert bytes(m16.data) == raw.astype("<u2").tobytes()
     px = rng.integers(0, 256, (rows, cols)).astype(np.uint8)
-    m8 = decode(cdr.IMAGE_NAME, cdr.IMAGE_SCHEMA, cdr.mono8_image(1.5, "tactile_tool", px))
+    m8 = decode(cdr.IMAGE.name, cdr.IMAGE.schema, cdr.mono8_image(1.5, "tactile_tool", px))
     assert (m8.height, m8.width, m8.encoding, m8.step) == (rows, cols, "mono8", cols)
     assert bytes(m8.data) == px.tobytes()
     pressure = rng.normal(size=(rows, cols)).astype(np.float32)
-    fr = decode(cdr.FRAME_NAME, cdr.FRAME_SCHEMA,
+    fr = decode(cdr.TACTILE_FRAME.name, cdr.TACTILE_FRAME.schema,
                 encode_frame(0.25, float("nan"), 7, raw, pressure))
     assert (fr.rows, fr.cols, fr.seq, fr.host_time) == (rows, cols, 7, 0.25)
     assert list(fr.raw) == raw.reshape(-1).tolist()
@@ -103,7 +84,7 @@ def test_images_and_tactile_frame(rows, cols, seed):
        seq=st.integers(-1, 2**40), mode=st.sampled_from(["monitor", "gravity", "position"]))
 def test_tick(t, q, cmd, phase, seq, mode):
     qa = np.array(q)
-    m = decode(cdr.TICK_NAME, cdr.TICK_SCHEMA,
+    m = decode(cdr.TICK.name, cdr.TICK.schema,
                encode_tick(t, -t, qa, qa, qa if cmd else None, mode, 3, True, "", phase, seq, ""))
     assert (m.host_time, m.robot_time, list(m.q), m.has_command) == (t, -t, q, cmd)
     assert (m.mode, m.phase, m.frame_seq, m.quality, m.power_on) == (mode, phase, seq, 3, True)

@@ -148,7 +148,7 @@ def test_live_and_replayed_frames_say_the_session_was_complete(calibrated):
 def _fake_session(path, command, events):
     """A recording with a few ticks and the given (time, kind, text) events."""
     from tactcal.devices import ControlMode, RobotState
-    from tactcal.session import McapRecorder
+    from tactcal.recording import McapRecorder
 
     rec = McapRecorder(path, joint_names=[f"lwr_a{i}" for i in range(7)])
     rec.metadata({"command": command, "robot": {"name": "lwr4plus"}})

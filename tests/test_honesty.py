@@ -22,7 +22,7 @@ from tactcal.profile import (
     load_robot,
     load_sensor,
 )
-from tactcal.session import SessionEvent
+from tactcal.recording import SessionEvent
 from tactcal.tactile import Contact
 from tactcal.validity import check_calibration_recording, check_frame, check_session, session_end
 

@@ -197,7 +197,7 @@ def test_replay_of_a_run_stopped_in_teach_in(monkeypatch, capsys, tmp_path, teac
 
 def test_calibrate_replay_refuses_a_verify_recording(monkeypatch, capsys, tmp_path):
     """A verify session re-estimated as a calibration wrote a frame 35 mm off, silently."""
-    from tactcal.session import McapRecorder
+    from tactcal.recording import McapRecorder
 
     rec = McapRecorder(tmp_path / "v.mcap", joint_names=[f"j{i}" for i in range(7)])
     rec.metadata({"command": ["tactcal", "verify", "t.yaml", "--sim"]})
@@ -291,13 +291,13 @@ def _junk_session(path, seqs, payload=b"junk" * 16, library="another tool", two=
     """An MCAP file with a /tactcal/tick channel (right schema name) that tactcal did not write."""
     from mcap.writer import CompressionType, Writer
 
-    from tactcal import cdr
-    from tactcal.session import TOPIC_TICK
+    from tactcal.recording import cdr
+    from tactcal.recording.channels import TOPIC_TICK
 
     with open(path, "wb") as f:
         w = Writer(f, compression=CompressionType.NONE)
         w.start(profile="ros2", library=library)
-        sid = w.register_schema(cdr.TICK_NAME, "ros2msg", b"")
+        sid = w.register_schema(cdr.TICK.name, "ros2msg", b"")
         chs = [w.register_channel(TOPIC_TICK, "cdr", sid) for _ in range(2 if two else 1)]
         for i, s in enumerate(seqs):
             w.add_message(chs[i % len(chs)], log_time=i * 1000, data=payload,
@@ -312,7 +312,7 @@ def _junk_session(path, seqs, payload=b"junk" * 16, library="another tool", two=
     ([0, 1, 2, 3], True, "junk /tactcal/tick channel: a second channel with this topic"),
 ])
 def test_junk_tick_channel_is_named_as_such(tmp_path, seqs, two, needle):
-    from tactcal.session import SessionError, open_session
+    from tactcal.recording import SessionError, open_session
 
     p = _junk_session(tmp_path / "j.mcap", seqs, two=two)
     with pytest.raises(SessionError) as exc:
@@ -323,7 +323,7 @@ def test_junk_tick_channel_is_named_as_such(tmp_path, seqs, two, needle):
 
 
 def test_real_gap_is_still_a_gap(tmp_path):
-    from tactcal.session import SessionError, open_session
+    from tactcal.recording import SessionError, open_session
 
     with pytest.raises(SessionError, match=r"/tactcal/tick messages 2\.\.4 missing"):
         open_session(_junk_session(tmp_path / "j.mcap", [0, 1, 5]))

@@ -6,7 +6,7 @@ import struct
 
 import numpy as np
 
-from tactcal import mcap_walk as W
+from tactcal.recording import walk as W
 
 TICK, FRAME, OTHER_CH, MIRROR = 1, 2, 3, 4
 

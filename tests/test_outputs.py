@@ -19,7 +19,7 @@ import pytest
 from conftest import run_cli
 
 from tactcal.profile import load_robot, load_sensor
-from tactcal.session import open_session
+from tactcal.recording import open_session
 from tactcal.sim.world import SimWorld
 from tactcal.toolframe import ToolFrame
 

@@ -185,8 +185,8 @@ def test_late_frames_calibrate_as_well_and_replay_identically(profiles, tmp_path
     from tactcal.drivers.sim import SimRobot, SimSensor
     from tactcal.kinematics import ArmModel
     from tactcal.procedure import Calibration
+    from tactcal.recording import McapRecorder
     from tactcal.reestimate import reestimate
-    from tactcal.session import McapRecorder
     from tactcal.sim.world import SimWorld
 
     rp, sp, pp = profiles

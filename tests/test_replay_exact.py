@@ -13,7 +13,7 @@ import json
 import pytest
 from _verify_helpers import run_cli
 
-from tactcal.session import open_session
+from tactcal.recording import open_session
 from tactcal.toolframe import load
 
 SEED = 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tactcal import run
-from tactcal.session import open_session
+from tactcal.recording import open_session
 
 
 def test_calibrate_then_verify_in_python(tmp_path):

@@ -14,7 +14,7 @@ from mcap.writer import Writer
 from session_util import make_ticks, record, record_in_small_chunks, same_tick
 
 from tactcal.errors import InputError
-from tactcal.session import SessionError, open_session
+from tactcal.recording import SessionError, open_session
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +148,7 @@ _CRASH = textwrap.dedent("""
     import numpy as np
     sys.path.insert(0, sys.argv[2])
     from session_util import make_ticks
-    from tactcal.session import McapRecorder
+    from tactcal.recording import McapRecorder
     rec = McapRecorder(sys.argv[1], flush_interval_s=0.05)
     for t in make_ticks(300, seed=5):
         rec.tick(*t)

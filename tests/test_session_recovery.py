@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from session_util import record_in_small_chunks, same_tick
 
-from tactcal.session import SessionError, open_session
+from tactcal.recording import SessionError, open_session
 
 MAGIC = 8
 

@@ -12,21 +12,12 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from session_util import make_ticks, record, same_tick
 
-from tactcal import cdr
 from tactcal.atomic import OutputExists
 from tactcal.devices import ControlMode, RobotState, TactileFrame
-from tactcal.session import (
-    TOPIC_TICK,
-    TOPIC_TRUTH,
-    McapRecorder,
-    SessionEvent,
-    decode_frame,
-    decode_tick,
-    default_session_path,
-    encode_frame,
-    encode_tick,
-    open_session,
-)
+from tactcal.recording import McapRecorder, SessionEvent, cdr, default_session_path, open_session
+from tactcal.recording.channels import TOPIC_TICK, TOPIC_TRUTH
+from tactcal.recording.reader import decode_frame, decode_tick
+from tactcal.recording.writer import encode_frame, encode_tick
 
 
 def test_round_trip_is_bit_exact(tmp_path):
@@ -223,7 +214,7 @@ def test_recorder_copies_reused_arrays(tmp_path):
 
 
 def test_session_dir_is_per_user(monkeypatch, tmp_path):
-    from tactcal.session import session_dir
+    from tactcal.recording import session_dir
 
     monkeypatch.delenv("TACTCAL_SESSION_DIR", raising=False)
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
@@ -254,15 +245,15 @@ def test_writer_failure_is_reported_at_close(tmp_path, monkeypatch):
 
     monkeypatch.setattr(rec, "_write", broken)
     rec.tick(RobotState(0.0, 0.0, np.zeros(2), np.zeros(2)), None, None, "x")
-    from tactcal.session import RecordingError
+    from tactcal.recording import RecordingError
     with pytest.raises(RecordingError, match="No space left"):
         rec.close()
     rec.tick(RobotState(0.0, 0.0, np.zeros(2), np.zeros(2)), None, None, "x")  # quiet now
 
 
 def test_schema_texts_name_their_dependencies():
-    assert "MSG: std_msgs/Header" in cdr.JOINT_STATE_SCHEMA
-    assert "MSG: geometry_msgs/Quaternion" in cdr.POSE_STAMPED_SCHEMA
+    assert "MSG: std_msgs/Header" in cdr.JOINT_STATE.schema
+    assert "MSG: geometry_msgs/Quaternion" in cdr.POSE_STAMPED.schema
     assert TOPIC_TICK == "/tactcal/tick"
 
 
@@ -288,7 +279,7 @@ def _format1_recording(path, ticks):
     """A recording as tactcal wrote it before format 2: metadata, events, truth as JSON."""
     from mcap.writer import Writer
 
-    from tactcal.session import encode_tick
+    from tactcal.recording.writer import encode_tick
 
     with open(path, "wb") as fh:
         w = Writer(fh)
@@ -297,7 +288,7 @@ def _format1_recording(path, ticks):
         for topic in ("/tactcal/metadata", "/tactcal/events", "/sim/truth"):
             sid = w.register_schema(topic, "jsonschema", b"{}")
             ids[topic] = w.register_channel(topic, "json", sid)
-        sid = w.register_schema(cdr.TICK_NAME, "ros2msg", cdr.TICK_SCHEMA.encode())
+        sid = w.register_schema(cdr.TICK.name, "ros2msg", cdr.TICK.schema.encode())
         ids[TOPIC_TICK] = w.register_channel(TOPIC_TICK, "cdr", sid)
         put = lambda topic, seq, data: w.add_message(ids[topic], 0, data, 0, seq)  # noqa: E731
         put("/tactcal/metadata", 1, json.dumps({"recording": {"format_version": 1}}).encode())

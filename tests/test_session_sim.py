@@ -12,9 +12,8 @@ from tactcal.kinematics import ArmModel
 from tactcal.pairing import PosePairing
 from tactcal.procedure import Calibration
 from tactcal.profile import load_procedure, load_robot, load_sensor
-from tactcal.recording import STATE_EVENT
+from tactcal.recording import STATE_EVENT, EndOfRecording, McapRecorder, SessionEvent, open_session
 from tactcal.registry import DeviceContext, open_robot, open_sensor
-from tactcal.session import EndOfRecording, McapRecorder, SessionEvent, open_session
 from tactcal.sim.world import SimWorld
 from tactcal.tactile import NO_CONTACT, FeatureExtractor
 
@@ -128,7 +127,7 @@ def test_replay_set_mode_and_options(live, tmp_path):
         open_robot(f"replay://{path}?rate=-1", DeviceContext())
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    from tactcal.session import SessionError
+    from tactcal.recording import SessionError
     with pytest.raises(SessionError, match=r"\?partial=1"):
         open_robot(f"replay://{cut}", DeviceContext())
     r2 = open_robot(f"replay://{cut}?partial=1", DeviceContext())

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from tactcal.profile import load_robot, load_sensor
-from tactcal.session import open_session
+from tactcal.recording import open_session
 from tactcal.sim.world import SimWorld
 from tactcal.toolframe import ToolFrame
 

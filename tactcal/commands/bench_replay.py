@@ -24,7 +24,7 @@ from tactcal.cli import bench_app
 from tactcal.devices import ControlMode, RobotState, TactileFrame
 from tactcal.errors import InputError
 from tactcal.profile import SensorProfile, load_sensor
-from tactcal.session import McapRecorder, Session, open_session
+from tactcal.recording import McapRecorder, Session, open_session
 from tactcal.tactile import FeatureExtractor
 
 
@@ -117,12 +117,14 @@ def bench_replay(path: Path, reestimate: Callable[[Session], Any] | None = None,
 
 
 def bench_mcap_reader(path: Path) -> dict:
-    """The alternative to tactcal's own walk (``tactcal.mcap_walk``): the same ticks and frames
+    """The alternative to tactcal's own walk (``tactcal.recording.walk``): the same ticks and frames
     through the ``mcap`` package's reader (no CRC or sequence checks) and tactcal's decoders,
     against ``open_session`` (every check) and ``samples()``, what re-estimation reads."""
     from mcap.reader import make_reader
 
-    from tactcal.session import TOPIC_FRAME, TOPIC_TICK, SessionEvent, decode_frame, decode_tick
+    from tactcal.recording import SessionEvent
+    from tactcal.recording.channels import TOPIC_FRAME, TOPIC_TICK
+    from tactcal.recording.reader import decode_frame, decode_tick
 
     t0 = time.perf_counter()
     n_ours = sum(not isinstance(x, SessionEvent) for x in open_session(path).samples())

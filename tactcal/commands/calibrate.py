@@ -37,8 +37,8 @@ from tactcal.devices import RecordedSource
 from tactcal.errors import InputError, RefusedFrame, SafetyStop
 from tactcal.frames import make_T, rpy
 from tactcal.procedure import CalibrationResult
+from tactcal.recording import default_session_path
 from tactcal.run import Setup
-from tactcal.session import default_session_path
 from tactcal.sim.process import cell_stats, start_sim_cell
 
 if TYPE_CHECKING:

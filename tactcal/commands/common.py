@@ -44,7 +44,7 @@ OPT_FORCE_RECORD = typer.Option(False, "--force-record",
                                 help="Replace an existing --record FILE.")
 
 if TYPE_CHECKING:
-    from tactcal.session import Session
+    from tactcal.recording import Session
     from tactcal.toolframe import ToolFrame
 
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -163,7 +163,7 @@ def open_recorded_run(replay: Path, command: str, frame: ToolFrame, other_hint: 
     if importlib.util.find_spec("tactcal.drivers.replay") is None:
         raise InputError("--replay: replay support is not installed in this tactcal "
                          "(tactcal.drivers.replay is missing)")
-    from tactcal.session import open_session
+    from tactcal.recording import open_session
 
     session = open_session(replay, partial_hint=f"{command} replays whole recordings only")
     recorded_command = session.metadata.get("command")

@@ -38,8 +38,7 @@ from tactcal.commands.common import (
 from tactcal.commands.verify import _warn_other_world, check_frame
 from tactcal.errors import InputError
 from tactcal.kinematics import ArmModel
-from tactcal.recording import NullRecorder
-from tactcal.session import default_session_path
+from tactcal.recording import NullRecorder, default_session_path
 from tactcal.toolframe import ToolFrame, load
 from tactcal.tracking import EdgeTracking, TrackResult
 
@@ -249,7 +248,7 @@ def _recorder(path: Path | None, force_record: bool, frame: ToolFrame,
     """The session recording (what ``track-edge --replay`` reads back); none when replaying."""
     if path is None:
         return NullRecorder()
-    from tactcal.session import McapRecorder
+    from tactcal.recording import McapRecorder
 
     rec = McapRecorder(path, force=force_record, joint_names=setup.robot_profile.joints,
                        flange_pose=ArmModel(setup.robot_profile).fk, robot=setup.robot_profile)

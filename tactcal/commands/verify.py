@@ -33,7 +33,7 @@ from tactcal.commands.common import (
     warn,
 )
 from tactcal.errors import InputError
-from tactcal.session import default_session_path
+from tactcal.recording import default_session_path
 from tactcal.toolframe import ToolFrame, load
 from tactcal.verification import VerificationResult
 

@@ -1,267 +1,67 @@
-"""Session recordings (MCAP): write every raw stream of a run, and read it back.
+"""Reading a session recording back: every check, and the damage it can step over.
 
-One run, one ``.mcap`` file. The authoritative channels, float64 exact:
-
-``/tactcal/tick``           tactcal_msgs/msg/Tick, CDR: one per control tick (the
-                            RobotState, the command sent, the phase, the seq of the
-                            tactile frame the tick used)
-``/tactcal/tactile_frame``  tactcal_msgs/msg/TactileFrame, CDR: each distinct frame once
-``/tactcal/metadata``       tactcal_msgs/msg/Metadata, CDR: recorder facts, then the run's metadata
-``/tactcal/events``         tactcal_msgs/msg/Event, CDR: phase starts and ends, warnings, faults, results
-``/sim/truth``              tactcal_msgs/msg/SimTruth, CDR, simulation only: the hidden truth (reports only)
-
-Views for Foxglove / ``ros2 bag``-style tools (derived from the above, never read back):
-``/joint_states`` and ``/joint_command`` (sensor_msgs/msg/JointState),
-``/flange_pose`` (geometry_msgs/msg/PoseStamped), ``/tactile/image``
-(sensor_msgs/msg/Image, mono16) and ``/tactile/image_display`` (mono8, scaled to its
-range), ``/tf`` (base -> flange at 50 Hz, the estimate while it converges), ``/tf_static``
-(flange -> tactile_tool at the end), ``/robot_description`` (the URDF, with the tool at the
-end). Log times are wall-clock (UTC); the run's own clock stays in the messages.
-
-Crash safety: the recorder's calls only enqueue; a writer thread encodes and
-closes an MCAP chunk at least every ``flush_interval_s`` (0.2 s) of wall time,
-then fsyncs. A crash or power cut loses what was queued or in the open chunk:
-at most about ``flush_interval_s`` plus one fsync. Shorter chunks compress
-worse and cost one fsync each; 0.2 s keeps the loss under a quarter of a
-second at about five small writes a second.
-
-Reading (:func:`open_session`) checks every chunk's CRC and every tick's
-sequence number; a truncated, corrupted or foreign file raises
-:class:`SessionError` (an :class:`~tactcal.errors.InputError`, one line), and
-``allow_partial=True`` uses the readable prefix instead.
+:func:`open_session` checks every chunk's CRC and every tick's sequence number; a
+truncated, corrupted or foreign file raises :class:`SessionError` (an
+:class:`~tactcal.errors.InputError`, one line), and ``allow_partial=True`` uses the
+readable prefix instead. Ticks and frames are walked by the compiled
+:mod:`tactcal.recording.walk`; everything else here.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import io
 import json
 import math
-import os
-import queue
 import struct
 import threading
-import time
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from tactcal import __version__, cdr
-from tactcal.atomic import OutputExists, check_writable
 from tactcal.devices import ControlMode, RobotState, TactileFrame
-from tactcal.errors import DeviceError, InputError
+from tactcal.recording import cdr
+from tactcal.recording import messages as M
+from tactcal.recording.channels import (
+    FORMAT_VERSION,
+    MESSAGE_OF,
+    TOPIC_EVENTS,
+    TOPIC_FRAME,
+    TOPIC_META,
+    TOPIC_TICK,
+    TOPIC_TRUTH,
+)
+from tactcal.recording.errors import SessionError
 
-if TYPE_CHECKING:
-    from tactcal.profile import RobotProfile
-    from tactcal.toolframe import ToolFrame
-
-FORMAT = "tactcal-session"
-FORMAT_VERSION = 2  # 1: metadata, events and truth as JSON channels (still read)
-
-TOPIC_TICK = "/tactcal/tick"
-TOPIC_FRAME = "/tactcal/tactile_frame"
-TOPIC_META = "/tactcal/metadata"
-TOPIC_EVENTS = "/tactcal/events"
-TOPIC_TRUTH = "/sim/truth"
-TOPIC_JOINTS = "/joint_states"
-TOPIC_COMMAND = "/joint_command"
-TOPIC_POSE = "/flange_pose"
-TOPIC_IMAGE = "/tactile/image"
-TOPIC_IMAGE_DISPLAY = "/tactile/image_display"
-TOPIC_TF = "/tf"
-TOPIC_TF_STATIC = "/tf_static"
-TOPIC_DESCRIPTION = "/robot_description"
-
-TOOL_FRAME = "tactile_tool"  # the URDF link export-urdf adds, and the image's frame
-ESTIMATE_FRAME = "tactile_tool_estimate"  # the online estimate while it converges
-TF_INTERVAL_S = 0.02  # /tf at 50 Hz of the run's clock: smooth in a 3D view, 1/50 of the ticks
-_DISPLAY_MIN_SPAN = 64  # raw counts: a flat, unloaded frame stays dark in the display image
-# rosbag2 replays these two latched (transient local), as tf2 and robot_state_publisher
-# offer them; the enum values are rmw's (history unknown 3, reliable 1, transient local 1)
-_LATCHED_QOS = ("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n"
-                "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  liveliness: 1\n  liveliness_lease_duration:\n    sec: 2147483647\n"
-                "    nsec: 4294967295\n  avoid_ros_namespace_conventions: false\n")
-
-FLUSH_INTERVAL_S = 0.2
-_CHUNK_CAP = 8 << 20  # bytes: a size cap besides the time-based flush
 _MAGIC = b"\x89MCAP0\r\n"
 
 
-
-class SessionError(InputError):
-    """A recording that cannot be used as it is. One line; says what is readable."""
-
-    def __init__(self, message: str, readable_ticks: int = 0) -> None:
-        super().__init__(message)
-        self.readable_ticks = readable_ticks
-
-
-class RecordingError(DeviceError):
-    """Writing the recording failed (disk full, file removed ...)."""
-
-
-class EndOfRecording(DeviceError):
-    """A replay driver reached the end of the recorded ticks (``replay://``)."""
-
-
-# --------------------------------------------------------------------------- JSON
-
-
-def _plain(obj: Any) -> Any:
-    """Plain JSON types; non-finite floats become null so the JSON stays strict."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple | set | frozenset):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, bool | int | str) or obj is None:
-        return obj
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _plain(obj.item())
-    if isinstance(obj, enum.Enum):
-        return _plain(obj.value)
-    if isinstance(obj, Path):
-        return str(obj)
-    if hasattr(obj, "model_dump"):  # pydantic models (profiles)
-        return _plain(obj.model_dump(mode="json"))
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return _plain(dataclasses.asdict(obj))
-    if isinstance(obj, bytes):
-        return obj.hex()
-    return str(obj)
-
-
-def _json_bytes(obj: Any) -> bytes:
-    return json.dumps(_plain(obj), allow_nan=False, separators=(",", ":")).encode()
-
-
-def _extra_json(extra: dict) -> str:
-    # Python's float repr round-trips exactly; NaN/Infinity tokens are kept (read back by us)
-    return json.dumps(extra, default=lambda o: _plain(o), separators=(",", ":")) if extra else ""
-
-
-# --------------------------------------------------------------------------- tick and frame codecs
-
-
-def encode_tick(host_time: float, robot_time: float, q: np.ndarray, q_cmd_robot: np.ndarray,
-                q_cmd: np.ndarray | None, mode: str, quality: int, power_on: bool, error: str,
-                phase: str, frame_seq: int, extra_json: str) -> bytes:
-    w = cdr.CdrWriter()
-    w.f64(host_time)
-    w.f64(robot_time)
-    w.array(q, "<f8")
-    w.array(q_cmd_robot, "<f8")
-    w.u8(q_cmd is not None)
-    w.array(q_cmd if q_cmd is not None else np.empty(0), "<f8")
-    w.string(mode)
-    w.u8(quality)
-    w.u8(bool(power_on))
-    w.string(error)
-    w.string(phase)
-    w.i64(frame_seq)
-    w.string(extra_json)
-    return bytes(w.b)
-
+# --------------------------------------------------------------------------- tick and frame
 
 _U32 = struct.Struct("<I")
-_I64 = struct.Struct("<q")
-_DD = struct.Struct("<dd")
-_DDQ = struct.Struct("<ddq")
 _MODES = {m.value: m for m in ControlMode}
 
 
-def _f8s(d: bytes, o: int) -> tuple[np.ndarray, int]:
-    """float64[] at offset o (4-aligned count, 8-aligned items) -> (copy, next offset)."""
-    o += -o & 3  # the encapsulation header is 4 bytes, so absolute 4-alignment is relative too
-    (n,) = _U32.unpack_from(d, o)
-    o += 4
-    if n == 0:
-        return np.empty(0), o
-    o += -(o - 4) & 7
-    return np.frombuffer(d, "<f8", n, o).copy(), o + 8 * n
-
-
-def _str(d: bytes, o: int) -> tuple[str, int]:
-    o += -o & 3
-    (n,) = _U32.unpack_from(d, o)
-    o += 4
-    if o + n > len(d):
-        raise ValueError("string runs past the message")
-    return (d[o:o + n - 1].decode() if n > 1 else ""), o + n
-
-
 def decode_tick(data: bytes) -> tuple[RobotState, np.ndarray | None, str, int]:
-    """Inverse of :func:`encode_tick` (hand-inlined: it runs once per recorded tick)."""
-    d = data
-    if d[:2] != b"\x00\x01":
-        raise ValueError("not little-endian CDR")
-    host_time, robot_time = _DD.unpack_from(d, 4)
-    q, o = _f8s(d, 20)
-    q_cmd_robot, o = _f8s(d, o)
-    has_cmd = d[o]
-    q_cmd, o = _f8s(d, o + 1)
-    mode, o = _str(d, o)
-    quality, power_on = d[o], d[o + 1]
-    error, o = _str(d, o + 2)
-    phase, o = _str(d, o)
-    o += -(o - 4) & 7
-    (seq,) = _I64.unpack_from(d, o)
-    extra, o = _str(d, o + 8)
-    state = RobotState(host_time, robot_time, q, q_cmd_robot, _MODES[mode], quality,
-                       bool(power_on), error, json.loads(extra) if extra else {})
-    return state, (q_cmd if has_cmd else None), phase, seq
-
-
-def encode_frame(host_time: float, device_time: float, seq: int, raw: np.ndarray,
-                 pressure: np.ndarray) -> bytes:
-    rows, cols = raw.shape
-    w = cdr.CdrWriter()
-    w.f64(host_time)
-    w.f64(device_time)
-    w.i64(seq)
-    w.u16(rows)
-    w.u16(cols)
-    w.array(raw, "<u2")
-    p32 = pressure.dtype == np.float32
-    w.array(pressure if p32 else np.empty(0), "<f4")
-    w.array(np.empty(0) if p32 else pressure, "<f8")
-    return bytes(w.b)
+    """A tick message -> (state, command sent or None, phase, seq of the frame it used)."""
+    v = cdr.TICK.decode(data)
+    state = RobotState(v.host_time, v.robot_time, v.q, v.q_cmd_robot, _MODES[v.mode], v.quality,
+                       v.power_on, v.error, json.loads(v.extra_json) if v.extra_json else {})
+    return state, (v.q_cmd if v.has_command else None), v.phase, v.frame_seq
 
 
 def decode_frame(data: bytes) -> TactileFrame:
-    """Inverse of :func:`encode_frame`."""
-    d = data
-    if d[:2] != b"\x00\x01":
-        raise ValueError("not little-endian CDR")
-    host_time, device_time, seq = _DDQ.unpack_from(d, 4)
-    rows, cols, n = struct.unpack_from("<HHI", d, 28)
-    if n != rows * cols:
+    """A tactile frame message -> the frame (pressure from whichever field is filled)."""
+    v = cdr.TACTILE_FRAME.decode(data)
+    rows, cols = v.rows, v.cols
+    if v.raw.size != rows * cols:
         raise ValueError("frame size does not match its grid")
-    raw = np.frombuffer(d, "<u2", n, 36).reshape(rows, cols).copy()
-    o = 36 + 2 * n
-    o += -o & 3
-    (n32,) = _U32.unpack_from(d, o)
-    o += 4
-    if n32:
-        pressure = np.frombuffer(d, "<f4", n32, o).copy()
-    else:
-        o += -o & 3
-        (n64,) = _U32.unpack_from(d, o)
-        o += 4
-        o += -(o - 4) & 7
-        pressure = np.frombuffer(d, "<f8", n64, o).copy()
-    return TactileFrame(host_time, device_time, seq, raw, pressure.reshape(rows, cols))
+    pressure = v.pressure if v.pressure.size else v.pressure64
+    return TactileFrame(v.host_time, v.device_time, v.seq, v.raw.reshape(rows, cols),
+                        pressure.reshape(rows, cols))
 
 
 class FrameSample(NamedTuple):
@@ -270,380 +70,6 @@ class FrameSample(NamedTuple):
     host_time: float
     device_time: float
     pressure: np.ndarray
-
-
-def _quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix -> unit quaternion [x, y, z, w] (Shepperd; no SciPy call per tick)."""
-    t = R[0, 0] + R[1, 1] + R[2, 2]
-    if t > 0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [s / 4, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 1] + R[1, 0]) / s, s / 4, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, s / 4, (R[1, 0] - R[0, 1]) / s]
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
-
-
-def _ns(t: float) -> int:
-    return max(0, round(t * 1e9)) if math.isfinite(t) else 0
-
-
-# --------------------------------------------------------------------------- writing
-
-
-def session_dir() -> Path:
-    """Where recordings go unless ``--record`` says otherwise: ``$TACTCAL_SESSION_DIR``, else
-    ``$XDG_DATA_HOME/tactcal/sessions`` (``~/.local/share/tactcal/sessions``): one place per
-    user, whatever the working directory."""
-    if os.environ.get("TACTCAL_SESSION_DIR"):
-        return Path(os.environ["TACTCAL_SESSION_DIR"])
-    data = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
-    return Path(data) / "tactcal" / "sessions"
-
-
-def default_session_path(command: str, folder: str | Path | None = None,
-                         now: datetime | None = None) -> Path:
-    """``FOLDER/YYYYmmdd-HHMMSS-<command>.mcap`` (default :func:`session_dir`), with -2, -3 ...
-    if that one exists."""
-    folder = session_dir() if folder is None else folder
-    stamp = (now or datetime.now()).strftime("%Y%m%d-%H%M%S")
-    base = Path(folder) / f"{stamp}-{command}"
-    path, n = base.with_suffix(".mcap"), 2
-    while path.exists():
-        path, n = Path(f"{base}-{n}.mcap"), n + 1
-    return path
-
-
-class McapRecorder:
-    """The :class:`tactcal.recording.Recorder` that writes one MCAP file.
-
-    Every call only copies its arguments and enqueues them; a writer thread
-    encodes, chunks, compresses and fsyncs. If writing fails the recorder goes
-    quiet (the run goes on) and :meth:`close` raises :class:`RecordingError`;
-    ``failure`` says why meanwhile.
-
-    ``joint_names`` label ``/joint_states`` (otherwise taken from the
-    metadata's ``robot.joints`` or numbered). ``flange_pose(q) -> 4x4`` gives
-    ``/flange_pose``; pass a callable with kinematics of its own (it runs on
-    the writer thread; Pinocchio data is not shareable with the control
-    loop). A driver's own ``extra['msr_cart_pos']`` (12 floats, 3 x 4 row
-    major, FRI) is preferred where present.
-    """
-
-    def __init__(self, path: str | Path, force: bool = False, *,
-                 joint_names: list[str] | None = None,
-                 flange_pose: Callable[[np.ndarray], np.ndarray] | None = None,
-                 flush_interval_s: float = FLUSH_INTERVAL_S, fsync: bool = True,
-                 compression: str = "zstd", robot: RobotProfile | None = None) -> None:
-        from mcap.writer import CompressionType, Writer
-        from mcap.writer import __version__ as mcap_version
-
-        target = Path(path)
-        # frame ids are links of the robot's URDF: its root, the flange, tactile_tool
-        self._urdf_path = robot.urdf_path() if robot is not None else None
-        urdf_text = self._urdf_path.read_text() if self._urdf_path is not None else None
-        self._base = _root_link(urdf_text) if urdf_text else "world"
-        self._flange = robot.flange_link if robot is not None else "flange"
-        check_writable(target, force)
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(target, "wb" if force else "xb")  # closed by the thread
-        except FileExistsError:
-            raise OutputExists(f"{target} exists already; pass --force to replace it") from None
-        except OSError as exc:
-            raise InputError(f"cannot write recording {target}: {exc.strerror or exc}") from None
-        self.path: str | None = str(target)
-        self._joint_names = list(joint_names) if joint_names else None
-        # log times: the wall clock (UTC) at the start, advanced by the run's own clock, whose
-        # float seconds stay in the messages
-        self._wall0_ns = time.time_ns()
-        self._host0_ns: int | None = None
-        self._next_tf = -math.inf
-        self._display_span = _DISPLAY_MIN_SPAN
-        self._display_base: np.ndarray | None = None
-        self._flange_pose = flange_pose
-        self._interval = flush_interval_s
-        self._fsync = fsync
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._last_seq: int | None = None
-        self._closed = False
-        self.failure: str | None = None
-        self.n_ticks = 0
-        self._writer = Writer(self._fh, chunk_size=_CHUNK_CAP, compression={
-            "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-            "none": CompressionType.NONE}[compression])
-        self._writer.start(profile="ros2", library=f"tactcal/{__version__} mcap-python/{mcap_version}")
-        self._channels = self._register()
-        self._seq: dict[str, int] = dict.fromkeys(self._channels, 0)
-        self._log_ns = self._wall0_ns
-        self._enqueue(("meta", _json_bytes({"recording": {
-            "format": FORMAT, "format_version": FORMAT_VERSION, "tactcal_version": __version__,
-            "created_unix": time.time(), "flush_interval_s": flush_interval_s}})))
-        if urdf_text:
-            self._enqueue(("description", urdf_text))
-        self._thread = threading.Thread(target=self._run, name="tactcal-recorder", daemon=True)
-        self._thread.start()
-
-    def _register(self) -> dict[str, int]:
-        w = self._writer
-        ids: dict[str, int] = {}
-        ros = [(TOPIC_META, cdr.METADATA_NAME, cdr.METADATA_SCHEMA),
-               (TOPIC_EVENTS, cdr.EVENT_NAME, cdr.EVENT_SCHEMA),
-               (TOPIC_TRUTH, cdr.SIM_TRUTH_NAME, cdr.SIM_TRUTH_SCHEMA),
-               (TOPIC_TICK, cdr.TICK_NAME, cdr.TICK_SCHEMA),
-               (TOPIC_FRAME, cdr.FRAME_NAME, cdr.FRAME_SCHEMA),
-               (TOPIC_JOINTS, cdr.JOINT_STATE_NAME, cdr.JOINT_STATE_SCHEMA),
-               (TOPIC_COMMAND, cdr.JOINT_STATE_NAME, cdr.JOINT_STATE_SCHEMA),
-               (TOPIC_POSE, cdr.POSE_STAMPED_NAME, cdr.POSE_STAMPED_SCHEMA),
-               (TOPIC_IMAGE, cdr.IMAGE_NAME, cdr.IMAGE_SCHEMA),
-               (TOPIC_IMAGE_DISPLAY, cdr.IMAGE_NAME, cdr.IMAGE_SCHEMA),
-               (TOPIC_TF, cdr.TF_MESSAGE_NAME, cdr.TF_MESSAGE_SCHEMA),
-               (TOPIC_TF_STATIC, cdr.TF_MESSAGE_NAME, cdr.TF_MESSAGE_SCHEMA),
-               (TOPIC_DESCRIPTION, cdr.STRING_NAME, cdr.STRING_SCHEMA)]
-        schema_ids: dict[str, int] = {}
-        for topic, name, text in ros:
-            if name not in schema_ids:
-                schema_ids[name] = w.register_schema(name, "ros2msg", text.encode())
-            latched = topic in (TOPIC_TF_STATIC, TOPIC_DESCRIPTION)
-            meta = {"offered_qos_profiles": _LATCHED_QOS if latched else ""}
-            if topic == TOPIC_TRUTH:
-                meta["estimators_read"] = "never"
-            ids[topic] = w.register_channel(topic, "cdr", schema_ids[name], meta)
-        return ids
-
-    # ----------------------------------------------------------------- Recorder protocol
-
-    def metadata(self, meta: dict) -> None:
-        self._enqueue(("meta", _json_bytes(meta)))
-
-    def tick(self, state: RobotState, frame: TactileFrame | None, q_cmd: np.ndarray | None,
-             phase: str) -> None:
-        if self.failure is not None or self._closed:
-            return
-        seq = -1
-        if frame is not None:
-            seq = frame.seq
-            if seq != self._last_seq:
-                self._last_seq = seq
-                self._queue.put(("frame", frame.host_time, frame.device_time, seq,
-                                 np.array(frame.raw, copy=True),
-                                 np.array(frame.pressure, copy=True)))
-        # copies: the caller may reuse its arrays on the next tick
-        self._queue.put(("tick", state.host_time, state.robot_time,
-                         np.array(state.q, dtype=float), np.array(state.q_cmd, dtype=float),
-                         None if q_cmd is None else np.array(q_cmd, dtype=float),
-                         state.mode.value, int(state.quality), bool(state.power_on),
-                         str(state.error), phase, seq, dict(state.extra) if state.extra else None))
-        self.n_ticks += 1
-
-    def event(self, host_time: float, kind: str, text: str, data: dict | None = None) -> None:
-        # serialised now: a snapshot, so the caller may change ``data`` afterwards
-        if kind == "estimate" and data and "e_T_s" in data:
-            self._enqueue(("estimate", host_time, np.array(data["e_T_s"], dtype=float)))
-        self._enqueue(("event", host_time, cdr.event(
-            float(host_time), str(kind), str(text), _json_bytes(data).decode() if data else "")))
-
-    def truth(self, data: dict) -> None:
-        self._enqueue(("truth", _json_bytes(data)))
-
-    def tool_frame(self, frame: ToolFrame) -> None:
-        """The calibrated frame at the end of a run: ``/tf_static`` (flange -> tactile_tool)
-        and ``/robot_description`` (the URDF with the tool), for a 3D view of the run."""
-        self._enqueue(("tool", np.array(frame.T, dtype=float), frame.parent_frame,
-                       frame.child_frame, frame))
-
-    def close(self) -> None:
-        """Write everything queued, the summary and the footer; raise if writing failed."""
-        if not self._closed:
-            self._closed = True
-            self._queue.put(("close",))
-            stop: KeyboardInterrupt | None = None
-            while self._thread.is_alive():
-                try:
-                    self._thread.join()
-                except KeyboardInterrupt as exc:  # a stop signal: the footer first, then it
-                    stop = exc
-            if stop is not None:
-                raise stop
-        if self.failure is not None:
-            raise RecordingError(f"recording {self.path}: {self.failure}")
-
-    def __enter__(self) -> McapRecorder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _enqueue(self, item: tuple) -> None:
-        if self.failure is None and not self._closed:
-            self._queue.put(item)
-
-    # ----------------------------------------------------------------- writer thread
-
-    def _run(self) -> None:
-        get = self._queue.get
-        dirty_since: float | None = None
-        item: tuple | None = None
-        try:
-            while True:
-                timeout = None
-                if dirty_since is not None:
-                    timeout = max(0.0, dirty_since + self._interval - time.monotonic())
-                try:
-                    item = get(timeout=timeout)
-                except queue.Empty:
-                    item = None
-                if item is not None:
-                    if item[0] == "close":
-                        break
-                    self._write(item)
-                    if dirty_since is None:
-                        dirty_since = time.monotonic()
-                if dirty_since is not None and time.monotonic() - dirty_since >= self._interval:
-                    self._flush()
-                    dirty_since = None
-            self._writer.finish()
-            self._fh.flush()
-            if self._fsync:
-                os.fsync(self._fh.fileno())
-        except Exception as exc:  # reported by close(), the run goes on
-            self.failure = f"{type(exc).__name__}: {exc}"
-            while not (item is not None and item[0] == "close"):  # drop the rest until close()
-                try:
-                    item = get(timeout=0.5)
-                except queue.Empty:
-                    item = ("close",) if self._closed else None
-        finally:
-            try:
-                self._fh.close()
-            except OSError:
-                pass
-
-    def _flush(self) -> None:
-        self._writer.flush()  # closes the open chunk and flushes the stream
-        if self._fsync:
-            os.fsync(self._fh.fileno())
-
-    def _put(self, topic: str, log_ns: int, data: bytes) -> None:
-        self._seq[topic] += 1
-        self._writer.add_message(self._channels[topic], log_ns, data, log_ns, self._seq[topic])
-
-    def _wall(self, t: float) -> int:
-        """Log time (ns since the epoch) of a message stamped ``t`` in the run's clock."""
-        if not math.isfinite(t):
-            return self._log_ns
-        ns = round(t * 1e9)
-        if self._host0_ns is None:
-            self._host0_ns = ns
-        return max(0, self._wall0_ns + ns - self._host0_ns)
-
-    def _write(self, item: tuple) -> None:
-        kind = item[0]
-        if kind == "tick":
-            (_, host, robot_t, q, qcr, qc, mode, quality, power, error, phase, seq,
-             extra) = item
-            ns = self._wall(host)
-            self._log_ns = max(self._log_ns, ns)
-            stamp = ns * 1e-9  # the ROS views' header stamps: the log time
-            self._put(TOPIC_TICK, ns, encode_tick(host, robot_t, q, qcr, qc, mode, quality,
-                                                  power, error, phase, seq,
-                                                  _extra_json(extra) if extra else ""))
-            names = self._names(len(q))
-            self._put(TOPIC_JOINTS, ns, cdr.joint_state(stamp, names, q))
-            if qc is not None:
-                self._put(TOPIC_COMMAND, ns, cdr.joint_state(stamp, names, qc))
-            T = self._pose(q, extra)
-            if T is not None:
-                xyz, quat = T[:3, 3], _quat_xyzw(T[:3, :3])
-                self._put(TOPIC_POSE, ns, cdr.pose_stamped(stamp, self._base, xyz, quat))
-                if host >= self._next_tf:  # on a 50 Hz schedule, whatever the tick's period
-                    nxt = self._next_tf + TF_INTERVAL_S
-                    self._next_tf = nxt if nxt > host else host + TF_INTERVAL_S
-                    self._put(TOPIC_TF, ns, cdr.tf_message(
-                        stamp, [(self._base, self._flange, xyz, quat)]))
-        elif kind == "frame":
-            _, host, dev, seq, raw, pressure = item
-            ns = self._wall(host)
-            self._put(TOPIC_FRAME, ns, encode_frame(host, dev, seq, raw, pressure))
-            if raw.ndim == 2:
-                stamp = ns * 1e-9
-                self._put(TOPIC_IMAGE, ns, cdr.mono16_image(stamp, TOOL_FRAME, raw))
-                self._put(TOPIC_IMAGE_DISPLAY, ns,
-                          cdr.mono8_image(stamp, TOOL_FRAME, self._display(raw)))
-        elif kind == "estimate":
-            _, host, T = item
-            ns = self._wall(host)
-            self._put(TOPIC_TF, ns, cdr.tf_message(ns * 1e-9, [
-                (self._flange, ESTIMATE_FRAME, T[:3, 3], _quat_xyzw(T[:3, :3]))]))
-        elif kind == "tool":
-            _, T, parent, child, frame = item
-            ns = self._log_ns
-            self._put(TOPIC_TF_STATIC, ns, cdr.tf_message(ns * 1e-9, [
-                (parent, child, T[:3, 3], _quat_xyzw(T[:3, :3]))]))
-            if self._urdf_path is not None:
-                from tactcal.urdf_export import merge
-
-                self._put(TOPIC_DESCRIPTION, ns, cdr.string(merge(frame, self._urdf_path)))
-        elif kind == "description":
-            self._put(TOPIC_DESCRIPTION, self._log_ns, cdr.string(item[1]))
-        elif kind == "meta":
-            if self._joint_names is None:
-                self._joint_names = _joint_names_from(json.loads(item[1]))
-            self._put(TOPIC_META, self._log_ns, cdr.json_record(item[1].decode()))
-        elif kind == "event":
-            self._put(TOPIC_EVENTS, self._wall(item[1]), item[2])
-        elif kind == "truth":
-            self._put(TOPIC_TRUTH, self._log_ns, cdr.json_record(item[1].decode()))
-
-    def _display(self, raw: np.ndarray) -> np.ndarray:
-        """The raw grid scaled to its range for the eye (mono8): 12-bit readings in a 16-bit
-        image peak near 800 of 65535, black. Less the first frame (the pad is unloaded at the
-        start: a run refuses a loaded one), over the largest rise seen so far, so a light touch
-        after a firm one looks light."""
-        if self._display_base is None or self._display_base.shape != raw.shape:
-            self._display_base = raw.astype(np.int32)
-        rise = raw.astype(np.int32) - self._display_base
-        self._display_span = max(self._display_span, int(rise.max()))
-        return np.clip(rise * 255 // self._display_span, 0, 255)
-
-    def _names(self, n: int) -> list[str]:
-        names = self._joint_names
-        if names is None or len(names) != n:
-            names = self._joint_names = [f"joint_{i + 1}" for i in range(n)]
-        return names
-
-    def _pose(self, q: np.ndarray, extra: dict | None) -> np.ndarray | None:
-        if extra and "msr_cart_pos" in extra:
-            m = np.asarray(extra["msr_cart_pos"], dtype=float).reshape(3, 4)
-            return np.vstack([m, [0.0, 0.0, 0.0, 1.0]])
-        if self._flange_pose is not None:
-            return np.asarray(self._flange_pose(q), dtype=float)
-        return None
-
-
-def _root_link(urdf: str) -> str:
-    """The URDF's root link: the one link that is no joint's child."""
-    import xml.etree.ElementTree as ET
-
-    root = ET.fromstring(urdf)
-    children = {c.get("link") for j in root.iter("joint") for c in j.iter("child")}
-    roots = [ln.get("name") for ln in root.findall("link") if ln.get("name") not in children]
-    return roots[0] if len(roots) == 1 else "world"
-
-
-def _joint_names_from(meta: dict) -> list[str] | None:
-    robot = meta.get("robot") if isinstance(meta, dict) else None
-    joints = robot.get("joints") if isinstance(robot, dict) else None
-    if isinstance(joints, list) and all(isinstance(j, str) for j in joints):
-        return joints
-    return None
 
 
 # --------------------------------------------------------------------------- reading
@@ -725,8 +151,8 @@ class Session:
         """What re-estimation needs, fast: (host time, measured joints, the frame the tick
         used as a :class:`FrameSample`, or None) per tick, with the events, in recorded
         order. The joints are a row of a per-chunk array, the pressure a read-only view of the
-        file's bytes; payloads are decoded a chunk at a time (:func:`tactcal.mcap_walk.essentials`)."""
-        from tactcal.mcap_walk import essentials
+        file's bytes; payloads are decoded a chunk at a time (:func:`tactcal.recording.walk.essentials`)."""
+        from tactcal.recording import walk as W
 
         try:
             frames: dict[int, FrameSample] = {}
@@ -735,16 +161,17 @@ class Session:
                 kinds = spans[:, 2]
                 ticks = np.flatnonzero(kinds == 0)
                 m = len(spans)
-                n_joints = _U32.unpack_from(buf, int(spans[ticks[0], 0]) + 20)[0] if len(ticks) else 0
-                if len(ticks) and 28 + 8 * n_joints > int(spans[ticks[0], 1] - spans[ticks[0], 0]):
+                at = W.fixed_offset(M.TICK, "q")
+                n_joints = _U32.unpack_from(buf, int(spans[ticks[0], 0]) + at)[0] if len(ticks) else 0
+                if len(ticks) and at + 4 + 8 * n_joints > int(spans[ticks[0], 1] - spans[ticks[0], 0]):
                     # a junk joint count would size the array below (gigabytes)
                     raise SessionError(f"recording {self.path}: a tick message does not decode "
                                        f"(its joint count {n_joints} does not fit it); "
                                        f"{_writer(self.library)}")
                 qs, seqs = np.empty((m, n_joints)), np.zeros(m, np.int64)
                 times, data = np.zeros((m, 2)), np.zeros((m, 5), np.int64)
-                if essentials(np.frombuffer(buf, np.uint8), spans, n_joints, qs, seqs, times,
-                              data) >= 0:
+                if W.essentials(np.frombuffer(buf, np.uint8), spans, n_joints, W.TICK_CODES,
+                                W.TICK_AT, W.FRAME_CODES, W.FRAME_AT, qs, seqs, times, data) >= 0:
                     raise SessionError(f"recording {self.path}: a tick or frame message does not "
                                        f"decode; {_writer(self.library)}")
                 for i, kind in enumerate(kinds.tolist()):
@@ -1084,9 +511,9 @@ class _Scanner:
 
         Returns the spans (start, end, kind: 0 tick, 1 frame, 2 event) of its payloads,
         in recorded order, as an (n, 3) array. Ticks and frames are walked by the
-        compiled :func:`tactcal.mcap_walk.walk`; every other record here.
+        compiled :func:`tactcal.recording.walk.walk`; every other record here.
         """
-        from tactcal import mcap_walk as W
+        from tactcal.recording import walk as W
 
         s = self.s
         meta: list[tuple[str, bytes]] = []
@@ -1101,7 +528,7 @@ class _Scanner:
         unpack = _REC_MSG.unpack_from
         while True:
             code, p, rows, ch, expect = W.walk(arr, p, self.tick_ch, self.frame_ch, self.skip,
-                                               seqs, spans, rows, times)
+                                               seqs, spans, rows, times, W.TICK_TIME_AT)
             if code == W.DONE:
                 break
             if code != W.OTHER:
@@ -1172,7 +599,7 @@ class _Scanner:
             try:
                 obj = json.loads(payload) if ch in self.json_channels else _cdr_json(topic, payload)
             except ValueError:
-                what = "JSON" if ch in self.json_channels else f"a readable {_MSG_OF[topic]}"
+                what = "JSON" if ch in self.json_channels else f"a readable {MESSAGE_OF[topic].name}"
                 raise _Damage(f"{topic} message is not {what}") from None
             if not isinstance(obj, dict):
                 raise _Damage(f"{topic} message is not a JSON object")
@@ -1193,15 +620,11 @@ class _Scanner:
         return spans
 
 
-_MSG_OF = {TOPIC_META: cdr.METADATA_NAME, TOPIC_EVENTS: cdr.EVENT_NAME,
-           TOPIC_TRUTH: cdr.SIM_TRUTH_NAME}
-
-
 def _cdr_json(topic: str, payload: bytes) -> Any:
     """A metadata, event or truth message (CDR) as the JSON object format 1 stored."""
     if topic != TOPIC_EVENTS:
-        return json.loads(cdr.read_json_record(payload))
-    host_time, kind, text, data = cdr.read_event(payload)
+        return json.loads(cdr.CODECS[MESSAGE_OF[topic].name].decode(payload)[0])
+    host_time, kind, text, data = cdr.EVENT.decode(payload)
     event = {"host_time": host_time, "kind": kind, "text": text}
     if data:
         event["data"] = json.loads(data)
@@ -1279,9 +702,10 @@ def _near_magic(data: bytes) -> bool:
 
 
 def _check_schemas(name: str, scanner: _Scanner) -> None:
-    want = {TOPIC_TICK: cdr.TICK_NAME, TOPIC_FRAME: cdr.FRAME_NAME}
+    want = {TOPIC_TICK: MESSAGE_OF[TOPIC_TICK].name, TOPIC_FRAME: MESSAGE_OF[TOPIC_FRAME].name}
     for topic, schema_id in scanner.channels.values():
         if topic in want and scanner.schemas.get(schema_id) != want[topic]:
             raise SessionError(f"{name}: channel {topic} has schema "
                                f"'{scanner.schemas.get(schema_id)}', expected '{want[topic]}' "
                                "(not a tactcal session)")
+

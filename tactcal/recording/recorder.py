@@ -1,6 +1,6 @@
 """What a run hands to its recorder, once per tick and at every event.
 
-The concrete recorder (MCAP, :mod:`tactcal.session`) writes off the control
+The concrete recorder (MCAP, :mod:`tactcal.recording.writer`) writes off the control
 tick; the calls here only enqueue. :class:`NullRecorder` is for tests and
 benchmarks. Offline re-estimation rebuilds the exact tick sequence from
 ``tick`` records: each names the tactile frame that tick used. The states the

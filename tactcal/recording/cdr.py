@@ -1,0 +1,244 @@
+"""ROS 2 CDR (XCDR1, little endian), encoder and decoder compiled from the field tables.
+
+Hand-written rather than a dependency: the tick decoder must be fast (offline re-estimation
+reads tens of thousands of ticks per second), so each message's encoder and decoder is
+Python source generated once from its table in :mod:`tactcal.recording.messages` (no
+per-field dispatch at run time). Alignment is relative to the end of the 4-byte
+encapsulation header; sequences align their elements only when they have any (as rclcpp and
+the mcap ROS 2 decoder do). float64 fields go in and come out bit for bit.
+
+A message's values are a tuple in its field order (a nested message a tuple too); the
+decoder returns a named tuple per message type, sequences of numbers as NumPy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections import namedtuple
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from tactcal.recording import messages as M
+from tactcal.recording.messages import PRIMITIVES, Message
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE
+
+
+class Codec:
+    """One message type's compiled ``encode(*values) -> bytes`` and ``decode(bytes)``."""
+
+    def __init__(self, msg: Message, encode: Callable[..., bytes],
+                 decode: Callable[[bytes], Any], value: type) -> None:
+        self.msg = msg
+        self.encode = encode
+        self.decode = decode
+        self.value = value  # the named tuple decode returns
+
+    @property
+    def name(self) -> str:
+        return self.msg.name
+
+    @property
+    def schema(self) -> str:
+        return self.msg.schema()
+
+
+def _fn(msg: Message) -> str:
+    return "_" + msg.name.replace("/", "_")
+
+
+def _values(msg: Message) -> dict[str, type]:
+    out: dict[str, type] = {}
+
+    def visit(m: Message) -> None:
+        out[_fn(m)] = namedtuple(m.short, [f.name for f in m.fields])
+        for f in m.fields:
+            if isinstance(f.type, Message) and _fn(f.type) not in out:
+                visit(f.type)
+
+    visit(msg)
+    return out
+
+
+def _encoder_lines(msg: Message, value: str, out: list[str], indent: str, depth: int) -> None:
+    """Lines appending the fields of ``value`` (an expression: a tuple of msg's fields)."""
+    for i, f in enumerate(msg.fields):
+        v = f"{value}[{i}]"
+        if f.sequence:
+            if f.type == "string":
+                out += [f"{indent}_s = {v}", f"{indent}_u32(b, len(_s))",
+                        f"{indent}for _x in _s:", f"{indent}    _str(b, _x)"]
+            elif isinstance(f.type, Message):
+                x = f"_e{depth}"
+                out += [f"{indent}_u32(b, len({v}))", f"{indent}for {x} in {v}:"]
+                _encoder_lines(f.type, x, out, indent + "    ", depth + 1)
+            else:
+                code, size = PRIMITIVES[f.type]
+                out.append(f"{indent}_seq(b, {v}, '<{code}', {size})")
+        elif isinstance(f.type, Message):
+            _encoder_lines(f.type, v, out, indent, depth)
+        elif f.type == "string":
+            out.append(f"{indent}_str(b, {v})")
+        else:
+            code, size = PRIMITIVES[f.type]
+            if size > 1:
+                out.append(f"{indent}_pad(b, {size})")
+            out.append(f"{indent}b += _S['<{code}'].pack({v})")
+
+
+def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int) -> str:
+    """Lines decoding msg's fields at offset ``o`` of ``d``; returns the value expression."""
+    names = []
+    for i, f in enumerate(msg.fields):
+        v = f"v{depth}_{i}"
+        names.append(v)
+        if f.sequence:
+            out += [f"{indent}o += -o & 3", f"{indent}(_n,) = _U32.unpack_from(d, o)",
+                    f"{indent}o += 4"]
+            if f.type == "string":
+                out += [f"{indent}{v} = []", f"{indent}for _ in range(_n):",
+                        f"{indent}    _x, o = _rstr(d, o)", f"{indent}    {v}.append(_x)"]
+            elif isinstance(f.type, Message):
+                out += [f"{indent}{v} = []", f"{indent}for _ in range(_n):"]
+                x = _decoder_lines(f.type, out, indent + "    ", depth + 1)
+                out.append(f"{indent}    {v}.append({x})")
+            else:
+                code, size = PRIMITIVES[f.type]
+                dt = "'?'" if f.type == "bool" else f"'<{code}'" if size > 1 else f"'{code}'"
+                align = f"{indent}    o += -(o - 4) & 7\n" if size == 8 else (
+                    f"{indent}    o += -o & {size - 1}\n" if size > 1 else "")
+                out.append(f"{indent}if _n:\n{align}"
+                           f"{indent}    {v} = _np.frombuffer(d, {dt}, _n, o).copy()\n"
+                           f"{indent}    o += {size} * _n\n"
+                           f"{indent}else:\n{indent}    {v} = _np.empty(0, {dt})")
+        elif isinstance(f.type, Message):
+            x = _decoder_lines(f.type, out, indent, depth + 1)
+            out.append(f"{indent}{v} = {x}")
+        elif f.type == "string":
+            out.append(f"{indent}{v}, o = _rstr(d, o)")
+        else:
+            code, size = PRIMITIVES[f.type]
+            if size == 8:
+                out.append(f"{indent}o += -(o - 4) & 7")
+            elif size > 1:
+                out.append(f"{indent}o += -o & {size - 1}")
+            out += [f"{indent}({v},) = _S['<{code}'].unpack_from(d, o)", f"{indent}o += {size}"]
+    return f"{_fn(msg)}({', '.join(names)})"
+
+
+def _pad(b: bytearray, n: int) -> None:
+    pad = -(len(b) - 4) % n
+    if pad:
+        b += bytes(pad)
+
+
+def _u32(b: bytearray, v: int) -> None:
+    _pad(b, 4)
+    b += _U32.pack(v)
+
+
+def _str(b: bytearray, s: str) -> None:
+    raw = s.encode()
+    _u32(b, len(raw) + 1)
+    b += raw
+    b.append(0)
+
+
+def _seq(b: bytearray, a: Any, dtype: str, size: int) -> None:
+    a = np.ascontiguousarray(a, dtype=dtype).reshape(-1)
+    _u32(b, a.size)
+    if a.size:
+        if size > 1:
+            _pad(b, size)
+        b += a.tobytes()
+
+
+def _rstr(d: bytes, o: int) -> tuple[str, int]:
+    """A string at ``o`` (4-aligned length with its NUL) -> (text, next offset)."""
+    o += -o & 3
+    (n,) = _U32.unpack_from(d, o)
+    o += 4
+    if n < 1 or o + n > len(d):
+        raise ValueError("string runs past the message")
+    return (d[o:o + n - 1].decode() if n > 1 else ""), o + n
+
+
+_U32 = struct.Struct("<I")
+_S = {f"<{code}": struct.Struct(f"<{code}") for code, _ in PRIMITIVES.values()}
+
+
+def compile_codec(msg: Message) -> Codec:
+    """Generate and compile ``msg``'s encoder and decoder from its field table."""
+    enc = ["def encode(*v):", "    b = bytearray(_ENC)"]
+    _encoder_lines(msg, "v", enc, "    ", 0)
+    enc.append("    return bytes(b)")
+    dec = ["def decode(d):", "    if d[:2] != b'\\x00\\x01':",
+           "        raise ValueError('not little-endian CDR')", "    o = 4"]
+    result = _decoder_lines(msg, dec, "    ", 0)
+    dec.append(f"    return {result}")
+    scope: dict[str, Any] = {"_ENC": ENCAPSULATION, "_pad": _pad, "_u32": _u32, "_str": _str,
+                             "_seq": _seq, "_rstr": _rstr, "_U32": _U32, "_S": _S, "_np": np,
+                             **_values(msg)}
+    exec(compile("\n".join(enc) + "\n" + "\n".join(dec) + "\n",
+                 f"<cdr {msg.name}>", "exec"), scope)
+    return Codec(msg, scope["encode"], scope["decode"], scope[_fn(msg)])
+
+
+CODECS: dict[str, Codec] = {m.name: compile_codec(m) for m in M.ALL}
+TICK = CODECS[M.TICK.name]
+TACTILE_FRAME = CODECS[M.TACTILE_FRAME.name]
+METADATA = CODECS[M.METADATA.name]
+EVENT = CODECS[M.EVENT.name]
+SIM_TRUTH = CODECS[M.SIM_TRUTH.name]
+JOINT_STATE = CODECS[M.JOINT_STATE.name]
+POSE_STAMPED = CODECS[M.POSE_STAMPED.name]
+IMAGE = CODECS[M.IMAGE.name]
+TF_MESSAGE = CODECS[M.TF_MESSAGE.name]
+STRING = CODECS[M.STRING.name]
+
+
+# --------------------------------------------------------------------------- the ROS views
+
+
+def stamp(t: float) -> tuple[int, int]:
+    """builtin_interfaces/Time from seconds (display only: not exact)."""
+    ns = max(0, round(t * 1e9)) if math.isfinite(t) else 0
+    return min(ns // 1_000_000_000, 2**31 - 1), ns % 1_000_000_000
+
+
+def header(t: float, frame_id: str) -> tuple:
+    return (stamp(t), frame_id)
+
+
+_EMPTY = np.empty(0)
+
+
+def joint_state(t: float, names: list[str], position: np.ndarray) -> bytes:
+    return JOINT_STATE.encode(header(t, ""), names, position, _EMPTY, _EMPTY)
+
+
+def pose_stamped(t: float, frame_id: str, xyz: np.ndarray, quat_xyzw: np.ndarray) -> bytes:
+    return POSE_STAMPED.encode(header(t, frame_id), (tuple(map(float, xyz)),
+                                                     tuple(map(float, quat_xyzw))))
+
+
+def mono16_image(t: float, frame_id: str, raw: np.ndarray) -> bytes:
+    rows, cols = raw.shape
+    return IMAGE.encode(header(t, frame_id), rows, cols, "mono16", 0, 2 * cols,
+                        np.ascontiguousarray(raw, dtype="<u2").view(np.uint8))
+
+
+def mono8_image(t: float, frame_id: str, pixels: np.ndarray) -> bytes:
+    rows, cols = pixels.shape
+    return IMAGE.encode(header(t, frame_id), rows, cols, "mono8", 0, cols,
+                        np.ascontiguousarray(pixels, dtype=np.uint8))
+
+
+def tf_message(t: float, transforms: list[tuple[str, str, np.ndarray, np.ndarray]]) -> bytes:
+    """tf2_msgs/msg/TFMessage of (parent, child, translation, quaternion xyzw), stamped t."""
+    return TF_MESSAGE.encode([(header(t, parent), child, (tuple(map(float, xyz)),
+                                                          tuple(map(float, quat))))
+                              for parent, child, xyz, quat in transforms])

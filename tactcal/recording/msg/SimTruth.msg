@@ -1,0 +1,2 @@
+# SIMULATION TRUTH: for reports only, never an estimator input.
+string json              # one JSON object
