@@ -148,15 +148,17 @@ def command_line() -> list[str]:
 
 
 def open_recording(path: str | Path, force_record: bool, setup: Setup, command: list[str],
-                   extra: dict | None = None) -> Recorder:
+                   extra: dict | None = None, tool: ToolFrame | None = None) -> Recorder:
     """The session recording with its metadata (profiles as loaded, devices, simulation) and,
     in simulation, the truth in its own channel that no estimator reads. ``force_record``
-    replaces an existing file (a recording is a run's only copy: never by default)."""
+    replaces an existing file (a recording is a run's only copy: never by default). ``tool``:
+    the frame a run uses (verify, track-edge), on /tf_static and /robot_description."""
     from tactcal.kinematics import ArmModel
     from tactcal.recording import McapRecorder
 
     rec = McapRecorder(path, force=force_record, joint_names=setup.robot_profile.joints,
-                       flange_pose=ArmModel(setup.robot_profile).fk, robot=setup.robot_profile)
+                       flange_pose=ArmModel(setup.robot_profile).fk, robot=setup.robot_profile,
+                       tool=tool)
     sim = setup.simulation
     rec.metadata({
         "command": command, "tactcal_version": __version__,
@@ -194,7 +196,8 @@ def close_run(setup: Setup, rec: Recorder, warn: Callable[[str], None] = _stderr
 
 
 def _open_run(setup: Setup, robot_url: str, sensor_url: str, recording: str | Path | None,
-              force_record: bool, command: list[str], extra: Callable[[], dict]) -> Recorder:
+              force_record: bool, command: list[str], extra: Callable[[], dict],
+              tool: ToolFrame | None = None) -> Recorder:
     """Devices first (the drivers parse their URLs and check; nothing moves yet), then the
     recording with the run's ``extra()`` metadata (it may ask the open devices); on any
     failure everything opened so far is closed again."""
@@ -203,7 +206,7 @@ def _open_run(setup: Setup, robot_url: str, sensor_url: str, recording: str | Pa
         if recording is None:
             return NullRecorder()
         return open_recording(recording, force_record, setup, command,
-                              {**extra(), "cycle_s": setup.robot.cycle_s})
+                              {**extra(), "cycle_s": setup.robot.cycle_s}, tool)
     except BaseException:
         setup.close()
         raise
@@ -296,7 +299,7 @@ def verify(setup: Setup, frame: ToolFrame, robot_url: str, sensor_url: str, *,
     if recording is not None:
         check_writable(Path(recording), force_record)
     rec = _open_run(setup, robot_url, sensor_url, recording, force_record, command,
-                    lambda: {"tool_frame": frame.to_dict()})
+                    lambda: {"tool_frame": frame.to_dict()}, frame)
     t_wall = time.monotonic()
     try:
         v = Verification(frame, setup.robot, setup.sensor, setup.robot_profile,

@@ -99,3 +99,24 @@ def record_in_small_chunks(path: Path, n: int, seed: int) -> list[tuple]:
     rec.close()
     return ticks
 
+
+def tool_in_3d_view(path: Path, T: np.ndarray, parent: str = "lwr_flange") -> None:
+    """The recording at ``path`` shows the tool frame ``T`` as calibrate's does: /tf_static
+    parent -> tactile_tool (translation float64 exact) from its first message on, and every
+    /robot_description the URDF with the tool."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    seen: dict[str, list] = {}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(
+                topics=["/tf_static", "/robot_description"]):
+            seen.setdefault(channel.topic, []).append(msg)
+    assert len(seen.get("/tf_static", [])) == 1, seen.keys()
+    (tf,) = seen["/tf_static"][0].transforms
+    assert (tf.header.frame_id, tf.child_frame_id) == (parent, "tactile_tool")
+    v = tf.transform.translation
+    assert [v.x, v.y, v.z] == np.asarray(T)[:3, 3].tolist()
+    assert seen["/robot_description"]
+    assert all('<link name="tactile_tool"' in m.data for m in seen["/robot_description"])

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from _verify_helpers import calibrated
 from conftest import run_cli
+from session_util import tool_in_3d_view
 
 from tactcal.devices import ControlMode
 from tactcal.errors import SafetyStop
@@ -245,6 +246,7 @@ def test_cli_json_outputs_and_replay(frame_file, tmp_path, monkeypatch, capsys) 
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert rows.shape[1] == 8 and len(rows) > 100
     assert (tmp_path / "trace.png").read_bytes()[:4] == b"\x89PNG"
+    tool_in_3d_view(rec, calibrated(SEED)[0].frame.T)  # as calibrate's recording shows it
     edge = edge_from_summary(data["edge"])  # the recorded truth rebuilds the same curve
     assert edge.length_m == pytest.approx(data["edge"]["length_m"])
     # the recording replays to the same trace

@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pytest
 from _verify_helpers import calibrated, run_cli, verified, verified_calibrated
+from session_util import tool_in_3d_view
 
 from tactcal.frames import exp_so3
 from tactcal.toolframe import ToolFrame
@@ -58,6 +59,7 @@ def test_cli_passes_the_calibrated_frame_with_json_and_replays(frame_a, tmp_path
     assert data["tracking_error_mm"] <= limits["tracking error"]["limit"]
     assert data["truth_error"]["translation_mm"] < 1.0
     assert "PASS" in err
+    tool_in_3d_view(rec, calibrated(SEED_A)[0].frame.T)  # as calibrate's recording shows it
     # the recording gives the same verdict and numbers offline, the truth from its own channel
     code, out, err = run_cli(["verify", frame_a, "--replay", rec, "--json"], capsys)
     assert code == 0, err

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import sys
 import time
 from pathlib import Path
 
@@ -37,8 +36,8 @@ from tactcal.commands.common import (
 )
 from tactcal.commands.verify import _warn_other_world, check_frame
 from tactcal.errors import InputError
-from tactcal.kinematics import ArmModel
 from tactcal.recording import NullRecorder, default_session_path
+from tactcal.run import command_line, open_recording
 from tactcal.toolframe import ToolFrame, load
 from tactcal.tracking import EdgeTracking, TrackResult
 
@@ -188,6 +187,8 @@ def track_edge(
     edge = None
     if sim:
         setup.world = _edge_world(setup, seed, sim_noise, sim_tool, sim_edge)
+        setup.simulation = {"seed": seed, "noise": sim_noise,
+                            "sim_tool": str(sim_tool) if sim_tool else None}
         robot, sensor = "sim://", "sim://"
         edge = setup.world.edge
         _warn_other_world(frame, seed, sim_tool)
@@ -196,7 +197,7 @@ def track_edge(
         sensor = robot
     try:
         open_devices(setup, robot, sensor)  # the drivers parse their URLs; nothing moves yet
-        recorder = _recorder(rec_path, force_record, frame, setup, robot, sensor, seed, sim_noise)
+        recorder = _recorder(rec_path, force_record, frame, setup)
     except BaseException:
         setup.close()
         raise
@@ -243,22 +244,10 @@ def track_edge(
         raise typer.Exit(1)
 
 
-def _recorder(path: Path | None, force_record: bool, frame: ToolFrame,
-              setup: Setup, robot: str, sensor: str, seed: int, sim_noise: str):
-    """The session recording (what ``track-edge --replay`` reads back); none when replaying."""
+def _recorder(path: Path | None, force_record: bool, frame: ToolFrame, setup: Setup):
+    """The session recording (what ``track-edge --replay`` reads back), as calibrate's with the
+    frame in use on /tf_static and /robot_description; none when replaying."""
     if path is None:
         return NullRecorder()
-    from tactcal.recording import McapRecorder
-
-    rec = McapRecorder(path, force=force_record, joint_names=setup.robot_profile.joints,
-                       flange_pose=ArmModel(setup.robot_profile).fk, robot=setup.robot_profile)
-    rec.metadata({
-        "command": ["tactcal", *sys.argv[1:]], "tactcal_version": __version__,
-        "robot": setup.robot_profile.model_dump(), "sensor": setup.sensor_profile.model_dump(),
-        "procedure": setup.procedure.model_dump(), "devices": {"robot": robot, "sensor": sensor},
-        "simulation": {"seed": seed, "noise": sim_noise} if setup.world is not None else None,
-        "tool_frame": frame.to_dict(),
-    })
-    if setup.world is not None:
-        rec.truth(setup.world.truth())  # its own channel; the servo and the trace never read it
-    return rec
+    return open_recording(path, force_record, setup, command_line(),
+                          {"tool_frame": frame.to_dict()}, tool=frame)

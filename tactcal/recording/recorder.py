@@ -60,7 +60,8 @@ class Recorder(Protocol):
         ...
 
     def tool_frame(self, frame: ToolFrame) -> None:
-        """The calibrated frame, once, at the end of a run that produced one."""
+        """The tool frame: a calibration's, once, at the end of a run that produced one (a run
+        that uses a frame, verify or track-edge, gives it to the recorder when it opens)."""
         ...
 
     def close(self) -> None:

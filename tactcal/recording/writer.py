@@ -188,14 +188,16 @@ class McapRecorder:
     ``/flange_pose``; pass a callable with kinematics of its own (it runs on
     the writer thread; Pinocchio data is not shareable with the control
     loop). A driver's own ``extra['msr_cart_pos']`` (12 floats, 3 x 4 row
-    major, FRI) is preferred where present.
+    major, FRI) is preferred where present. ``tool``: the tool frame a run uses
+    (verify, track-edge), on ``/tf_static`` and in ``/robot_description`` from the start.
     """
 
     def __init__(self, path: str | Path, force: bool = False, *,
                  joint_names: list[str] | None = None,
                  flange_pose: Callable[[np.ndarray], np.ndarray] | None = None,
                  flush_interval_s: float = FLUSH_INTERVAL_S, fsync: bool = True,
-                 compression: str = "zstd", robot: RobotProfile | None = None) -> None:
+                 compression: str = "zstd", robot: RobotProfile | None = None,
+                 tool: ToolFrame | None = None) -> None:
         from mcap.writer import CompressionType, Writer
         from mcap.writer import __version__ as mcap_version
 
@@ -240,7 +242,9 @@ class McapRecorder:
         self._enqueue(("meta", _json_bytes({"recording": {
             "format": FORMAT, "format_version": FORMAT_VERSION, "tactcal_version": __version__,
             "created_unix": time.time(), "flush_interval_s": flush_interval_s}})))
-        if urdf_text:
+        if tool is not None:  # a run that uses a known frame shows it from the start
+            self.tool_frame(tool)
+        elif urdf_text:
             self._enqueue(("description", urdf_text))
         self._thread = threading.Thread(target=self._run, name="tactcal-recorder", daemon=True)
         self._thread.start()
@@ -294,8 +298,8 @@ class McapRecorder:
         self._enqueue(("truth", _json_bytes(data)))
 
     def tool_frame(self, frame: ToolFrame) -> None:
-        """The calibrated frame at the end of a run: ``/tf_static`` (flange -> tactile_tool)
-        and ``/robot_description`` (the URDF with the tool), for a 3D view of the run."""
+        """The tool frame: ``/tf_static`` (flange -> tactile_tool) and ``/robot_description``
+        (the URDF with the tool), for a 3D view of the run."""
         self._enqueue(("tool", np.array(frame.T, dtype=float), frame.parent_frame,
                        frame.child_frame, frame))
 
