@@ -24,7 +24,7 @@ from tactcal.cli import bench_app
 from tactcal.devices import ControlMode, RobotState, TactileFrame
 from tactcal.errors import InputError
 from tactcal.profile import SensorProfile, load_sensor
-from tactcal.recording import McapRecorder, Session, open_session
+from tactcal.recording import McapRecorder, Session, SessionEvent, open_session
 from tactcal.tactile import FeatureExtractor
 
 
@@ -117,12 +117,12 @@ def bench_replay(path: Path, reestimate: Callable[[Session], Any] | None = None,
 
 
 def bench_mcap_reader(path: Path) -> dict:
-    """The alternative to tactcal's own walk (``tactcal.recording.walk``): the same ticks and frames
-    through the ``mcap`` package's reader (no CRC or sequence checks) and tactcal's decoders,
-    against ``open_session`` (every check) and ``samples()``, what re-estimation reads."""
+    """The alternative to tactcal's own walk (``tactcal.recording.walk``): the same ticks and
+    frames through the ``mcap`` package's reader (CRCs checked, in file order as the walk
+    reads; no sequence checks) and tactcal's decoders, against ``open_session`` (every check)
+    with ``samples()`` (what re-estimation reads) and with ``ticks()`` (every field decoded)."""
     from mcap.reader import make_reader
 
-    from tactcal.recording import SessionEvent
     from tactcal.recording.channels import TOPIC_FRAME, TOPIC_TICK
     from tactcal.recording.reader import decode_frame, decode_tick
 
@@ -130,16 +130,21 @@ def bench_mcap_reader(path: Path) -> dict:
     n_ours = sum(not isinstance(x, SessionEvent) for x in open_session(path).samples())
     ours = time.perf_counter() - t0
     t0 = time.perf_counter()
+    sum(1 for _ in open_session(path).ticks())
+    ours_full = time.perf_counter() - t0
+    t0 = time.perf_counter()
     n_theirs = 0
     with open(path, "rb") as fh:
-        for _, channel, message in make_reader(fh).iter_messages(topics=[TOPIC_TICK, TOPIC_FRAME]):
+        for _, channel, message in make_reader(fh, validate_crcs=True).iter_messages(
+                topics=[TOPIC_TICK, TOPIC_FRAME], log_time_order=False):
             if channel.topic == TOPIC_TICK:
                 decode_tick(message.data)
                 n_theirs += 1
             else:
                 decode_frame(message.data)
     theirs = time.perf_counter() - t0
-    return {"walk_s": ours, "mcap_reader_s": theirs, "ticks": n_ours, "mcap_ticks": n_theirs}
+    return {"walk_s": ours, "walk_ticks_s": ours_full, "mcap_reader_s": theirs,
+            "ticks": n_ours, "mcap_ticks": n_theirs}
 
 
 def bench_reestimation(path: Path) -> dict:
@@ -206,7 +211,8 @@ def replay_command(
                    "estimators, batch refinement; the first run in this process, which also "
                    f"loads the compiled kernels: {full['first_reestimate_s']:.2f} s)")
     _say(f"walk vs mcap   tactcal's walk {walk['walk_s']:.2f} s (open, every check, samples), "
-         f"mcap's reader {walk['mcap_reader_s']:.2f} s (ticks and frames, no checks; "
+         f"{walk['walk_ticks_s']:.2f} s (every field decoded); mcap's reader "
+         f"{walk['mcap_reader_s']:.2f} s (ticks and frames, CRCs but no sequence checks; "
          "the same decoders)")
     if timings:
         _say(f"recorder.tick  p50 {timings['tick_call_p50_s'] * 1e6:.1f} us, "

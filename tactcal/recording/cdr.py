@@ -89,12 +89,35 @@ def _encoder_lines(msg: Message, value: str, out: list[str], indent: str, depth:
             out.append(f"{indent}b += _S['<{code}'].pack({v})")
 
 
-def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int) -> str:
-    """Lines decoding msg's fields at offset ``o`` of ``d``; returns the value expression."""
-    names = []
-    for i, f in enumerate(msg.fields):
-        v = f"v{depth}_{i}"
-        names.append(v)
+def _prefix(msg: Message) -> tuple[int, str, int]:
+    """The leading fixed-size primitive fields: (how many, struct format, end offset). They
+    sit at the same offsets in every message, so one unpack reads them."""
+    fmt, o, k = "<", 4, 0
+    for f in msg.fields:
+        if f.sequence or isinstance(f.type, Message) or f.type == "string":
+            break
+        code, size = PRIMITIVES[f.type]
+        pad = -(o - 4) % size
+        fmt += "x" * pad + code
+        o += pad + size
+        k += 1
+    return k, fmt, o
+
+
+def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int,
+                   consts: dict[str, Any], at_start: bool = False) -> str:
+    """Lines decoding msg's fields at offset ``o`` of ``d``; returns the value expression.
+    ``at_start``: o is the payload's first field (its fixed prefix is read in one go)."""
+    names = [f"v{depth}_{i}" for i in range(len(msg.fields))]
+    first = 0
+    if at_start:
+        first, fmt, end = _prefix(msg)
+        if first:
+            consts[f"_P{depth}"] = struct.Struct(fmt)
+            out += [f"{indent}({', '.join(names[:first])},) = _P{depth}.unpack_from(d, 4)",
+                    f"{indent}o = {end}"]
+    for i, f in enumerate(msg.fields[first:], first):
+        v = names[i]
         if f.sequence:
             out += [f"{indent}o += -o & 3", f"{indent}(_n,) = _U32.unpack_from(d, o)",
                     f"{indent}o += 4"]
@@ -103,7 +126,7 @@ def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int) -> str
                         f"{indent}    _x, o = _rstr(d, o)", f"{indent}    {v}.append(_x)"]
             elif isinstance(f.type, Message):
                 out += [f"{indent}{v} = []", f"{indent}for _ in range(_n):"]
-                x = _decoder_lines(f.type, out, indent + "    ", depth + 1)
+                x = _decoder_lines(f.type, out, indent + "    ", depth + 1, consts)
                 out.append(f"{indent}    {v}.append({x})")
             else:
                 code, size = PRIMITIVES[f.type]
@@ -115,10 +138,15 @@ def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int) -> str
                            f"{indent}    o += {size} * _n\n"
                            f"{indent}else:\n{indent}    {v} = _np.empty(0, {dt})")
         elif isinstance(f.type, Message):
-            x = _decoder_lines(f.type, out, indent, depth + 1)
+            x = _decoder_lines(f.type, out, indent, depth + 1, consts)
             out.append(f"{indent}{v} = {x}")
-        elif f.type == "string":
-            out.append(f"{indent}{v}, o = _rstr(d, o)")
+        elif f.type == "string":  # inline: a tick has four
+            out += [f"{indent}o += -o & 3", f"{indent}(_n,) = _U32.unpack_from(d, o)",
+                    f"{indent}o += 4",
+                    f"{indent}if _n < 1 or o + _n > len(d):",
+                    f"{indent}    raise ValueError('string runs past the message')",
+                    f"{indent}{v} = d[o:o + _n - 1].decode() if _n > 1 else ''",
+                    f"{indent}o += _n"]
         else:
             code, size = PRIMITIVES[f.type]
             if size == 8:
@@ -126,7 +154,7 @@ def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int) -> str
             elif size > 1:
                 out.append(f"{indent}o += -o & {size - 1}")
             out += [f"{indent}({v},) = _S['<{code}'].unpack_from(d, o)", f"{indent}o += {size}"]
-    return f"{_fn(msg)}({', '.join(names)})"
+    return f"_new({_fn(msg)}, ({', '.join(names)},))"
 
 
 def _pad(b: bytearray, n: int) -> None:
@@ -177,11 +205,12 @@ def compile_codec(msg: Message) -> Codec:
     enc.append("    return bytes(b)")
     dec = ["def decode(d):", "    if d[:2] != b'\\x00\\x01':",
            "        raise ValueError('not little-endian CDR')", "    o = 4"]
-    result = _decoder_lines(msg, dec, "    ", 0)
+    consts: dict[str, Any] = {}
+    result = _decoder_lines(msg, dec, "    ", 0, consts, at_start=True)
     dec.append(f"    return {result}")
     scope: dict[str, Any] = {"_ENC": ENCAPSULATION, "_pad": _pad, "_u32": _u32, "_str": _str,
                              "_seq": _seq, "_rstr": _rstr, "_U32": _U32, "_S": _S, "_np": np,
-                             **_values(msg)}
+                             "_new": tuple.__new__, **consts, **_values(msg)}
     exec(compile("\n".join(enc) + "\n" + "\n".join(dec) + "\n",
                  f"<cdr {msg.name}>", "exec"), scope)
     return Codec(msg, scope["encode"], scope["decode"], scope[_fn(msg)])
