@@ -115,7 +115,7 @@ def test_a_decoded_message_is_its_named_fields():
 def test_shipped_msg_files_are_what_the_tables_define():
     folder = Path(cdr.__file__).parent / "msg"
     shipped = {p.name: p.read_text() for p in folder.glob("*.msg")}
-    assert shipped == messages.msg_files()
+    assert shipped == messages.msg_files()  # if not: messages.write_msg_files()
     assert set(shipped) == {"Tick.msg", "TactileFrame.msg", "Metadata.msg", "Event.msg",
                             "SimTruth.msg"}
 

@@ -8,7 +8,7 @@
 ``walk``      the compiled walk over a chunk's tick and frame records
 ``recorder``  what a run hands its recorder (the protocol, :class:`NullRecorder`)
 ``msg/``      the tactcal_msgs ``.msg`` files, made from the tables
-              (``python -m tactcal.recording.messages``)
+              (:func:`tactcal.recording.messages.write_msg_files`)
 """
 
 from tactcal.recording.errors import EndOfRecording, RecordingError, SessionError

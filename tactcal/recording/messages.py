@@ -16,6 +16,7 @@ channel (rosbag2 reads one serialization per file).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 # primitive type -> (struct code, size in bytes); strings are "string"
 PRIMITIVES: dict[str, tuple[str, int]] = {
@@ -190,11 +191,9 @@ def msg_files() -> dict[str, str]:
     return {f"{m.short}.msg": m.definition() for m in OURS}
 
 
-if __name__ == "__main__":  # python -m tactcal.recording.messages DIR: (re)write the .msg files
-    import sys
-    from pathlib import Path
-
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent / "msg")
+def write_msg_files(folder: str | Path | None = None) -> None:
+    """(Re)write the ``.msg`` files (default: the package's ``msg/``) after a table changed."""
+    out = Path(folder) if folder is not None else Path(__file__).parent / "msg"
     out.mkdir(parents=True, exist_ok=True)
     for name, text in msg_files().items():
         (out / name).write_text(text)
