@@ -45,10 +45,10 @@ ESTIMATE_FRAME = "tactile_tool_estimate"  # the online estimate while it converg
 # rosbag2 replays these two latched (transient local), as tf2 and robot_state_publisher
 # offer them; the enum values are rmw's (history unknown 3, reliable 1, transient local 1)
 LATCHED_QOS = ("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n"
-                "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
-                "  liveliness: 1\n  liveliness_lease_duration:\n    sec: 2147483647\n"
-                "    nsec: 4294967295\n  avoid_ros_namespace_conventions: false\n")
+               "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
+               "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
+               "  liveliness: 1\n  liveliness_lease_duration:\n    sec: 2147483647\n"
+               "    nsec: 4294967295\n  avoid_ros_namespace_conventions: false\n")
 
 
 # (topic, message, latched) in the order the recorder registers them
