@@ -86,7 +86,7 @@ def _ros2(msg: Message, data: bytes):
 
 
 @pytest.mark.parametrize("msg", messages.ALL, ids=lambda m: m.name)
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_every_message_round_trips_through_both_decoders(msg, data):
     values = data.draw(_values(msg))
