@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import struct
 import subprocess
 import sys
 import textwrap
@@ -107,6 +108,31 @@ def test_corrupted_bytes(recorded, tmp_path):
         # accepted whole: then every tick must still be exactly right (damage in an index)
         assert all(same_tick(a, b) for a, b in zip(ticks, s.ticks(), strict=True))
     assert errors > 30
+
+
+def test_a_chunk_whose_opcode_is_damaged_is_not_skipped_unseen(recorded, tmp_path):
+    """A reader steps over records it does not know; a chunk whose opcode byte is damaged
+    would be one, and the ticks after it would name a tactile frame that is gone. Every
+    chunk of a stretch, in turn: refused, and the readable part (if any) reads through."""
+    path, ticks, data = recorded
+    chunks, p = [], 8
+    while True:  # the top-level records up to the data end
+        op, ln = struct.unpack_from("<BQ", data, p)
+        if op == 0x0F:
+            break
+        if op == 0x06:
+            chunks.append(p)
+        p += 9 + ln
+    bad = tmp_path / "bad.mcap"
+    mid = len(chunks) // 2
+    for at in chunks[mid:mid + 12]:  # a dozen in a row: frames, ticks, events among them
+        damaged = bytearray(data)
+        damaged[at] ^= 0xFF
+        bad.write_bytes(bytes(damaged))
+        with pytest.raises(SessionError) as err:
+            open_session(bad)
+        assert f"damaged at byte {at}" in str(err.value)
+        _check_prefix(bad, ticks)
 
 
 @pytest.mark.parametrize("content, words", [

@@ -332,6 +332,8 @@ def _next_chunk(data: bytes, start: int) -> int | None:
 _REC = struct.Struct("<BQ")
 _REC_MSG = struct.Struct("<BQHI")  # record header + message channel id and sequence
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+_DATA_OPS = (0x06, 0x07, 0x0F)  # what mcap's writer puts between the header and data end:
+# chunks, their message indexes, the data end
 
 
 class _Scanner:
@@ -424,6 +426,12 @@ class _Scanner:
                             pending = None
                     elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE) and not seen_end:
                         raise _Damage("unchunked records (not written by tactcal)")
+                    elif (not seen_end and op not in _DATA_OPS
+                          and s.library.startswith("tactcal/")):
+                        # a reader skips records it does not know, but tactcal's recorder
+                        # writes none: this was a chunk (its data would be lost unseen)
+                        raise _Damage(f"a record with opcode {op:#x} among the chunks "
+                                      "(tactcal writes none)")
                     elif op == 0x0F:  # data end
                         seen_end = True
                     elif op == 0x02:  # footer
