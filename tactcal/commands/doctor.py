@@ -1,13 +1,11 @@
 """``tactcal doctor``: check the robot link (and the sensor) without moving anything.
 
-The robot part connects, stays in monitor mode (it never starts the
-handshake, so the driver only mirrors the KRC), and reports cycle time,
-state, quality, the link statistics, joint angles and the flange pose.
+Options and printing only: the checks are :mod:`tactcal.health` (the robot part stays in
+monitor mode and reports cycle time, state, quality, the link statistics, joint angles and
+the flange pose; the sensor part is ``doctor_sensor``).
 """
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import typer
@@ -16,113 +14,15 @@ from rich.table import Table
 
 from tactcal.cli import app
 from tactcal.commands.common import print_json
-from tactcal.devices import robot_stats
-from tactcal.errors import DeviceError, InputError, SafetyStop
+from tactcal.errors import InputError
+from tactcal.health.robot import check_robot
 from tactcal.profile import load_robot, load_sensor
-from tactcal.registry import DeviceContext, open_robot, split_url
-
-LATE_SHARE_MAX = 0.01  # more late answers than this and the link will not hold command mode
+from tactcal.registry import DeviceContext
 
 
 def robot_health(url: str, duration: float, ctx: DeviceContext) -> dict:
-    """Serve the robot in monitor mode for ``duration`` s and judge the link.
-
-    Bad URLs raise InputError; a link that fails is reported (healthy False), not raised.
-    """
-    from tactcal.kinematics import ArmModel
-
-    scheme, _, _ = split_url(url)
-    if scheme == "sim" and ctx.world is None:  # doctor brings its own simulated world
-        from tactcal.sim.world import SimWorld
-
-        ctx.world = SimWorld(ctx.robot_profile, ctx.sensor_profile, seed=0, noise="realistic")
-    robot = open_robot(url, ctx)
-    out: dict = {"healthy": False, "url": url, "problems": []}
-    st = None
-    n = 0
-    min_quality = 3
-    try:
-        st = robot.open()
-        end = time.monotonic() + duration
-        while True:
-            robot.command(st.q_cmd)  # mirrors: doctor never asks for command mode
-            if time.monotonic() >= end:
-                break
-            st = robot.read()
-            n += 1
-            if n > 100:  # the quality is earned over the first 100 packets
-                min_quality = min(min_quality, st.quality)
-    except (DeviceError, SafetyStop) as exc:
-        out["problems"].append(str(exc))
-    finally:
-        robot.close()
-    stats = robot_stats(robot)
-    profile = ctx.robot_profile
-    out["stats"] = stats
-    out["packets"] = int(stats.get("packets", n + (st is not None)))
-    cycle = stats.get("measured_cycle_s")
-    out["cycle_s"] = float(cycle) if cycle is not None and np.isfinite(cycle) else robot.cycle_s
-    if st is None:
-        out.update(state="no link", quality=0, quality_name="UNACCEPTABLE")
-        return out
-    out["state"] = stats.get("state", st.mode.value)
-    out["quality"] = int(st.quality)
-    out["quality_name"] = stats.get("quality_name", str(st.quality))
-    out["min_quality"] = int(min(min_quality, st.quality)) if n > 100 else int(st.quality)
-    out["power_on"] = bool(st.power_on)
-    out["error"] = st.error
-    out["q_rad"] = [float(v) for v in st.q]
-    out["q_deg"] = [float(np.degrees(v)) for v in st.q]
-    out["flange_pose"] = ArmModel(profile).fk(st.q).tolist()
-    if "krc_flange_pose" in stats:
-        out["krc_flange_pose"] = stats["krc_flange_pose"]
-    problems = out["problems"]
-    if st.quality < profile.fri_min_quality_run:
-        problems.append(f"link quality {out['quality_name']} is below what a run needs; answer "
-                        "on time for longer (--duration) or check the network and this PC's load")
-    if st.error:
-        problems.append(f"the robot reports '{st.error}': acknowledge it on the controller")
-    answers = int(stats.get("answers", 0))
-    late = int(stats.get("late_answers", 0)) + int(stats.get("skipped", 0))
-    if answers and late / answers > LATE_SHARE_MAX:
-        problems.append(f"{late} of {answers} answers were late or skipped on this PC: use a "
-                        "longer FRI cycle or a quieter machine")
-    if not st.power_on:
-        out["note"] = "drives are off (fine for monitoring; switch them on before a run)"
-    out["warnings"] = _load_warnings(stats) + _margin_warnings(st.q_cmd, profile)
-    out["healthy"] = not problems and out["packets"] > 0
-    return out
-
-
-def _margin_warnings(q: np.ndarray, profile) -> list[str]:  # a RobotProfile
-    """A joint parked inside the limit margin: a run would refuse to start there."""
-    from tactcal.kinematics import ArmModel
-
-    lim = ArmModel(profile).limits
-    over = np.maximum(lim.lower - q, q - lim.upper)
-    return [f"joint {j + 1} is parked {np.degrees(over[j]):.2f} deg inside its limit margin: "
-            f"a run refuses to start; jog joint {j + 1} out of its limit by "
-            f"{np.ceil(np.degrees(over[j]) * 10 - 0.05) / 10:.1f} deg" for j in np.flatnonzero(over > 1e-6)]
-
-
-def _load_warnings(stats: dict) -> list[str]:
-    """The tool load data the KRL program reports, or why it cannot be told.
-
-    At zero stiffness (teach-in) the KRC's gravity model uses $LOAD: a tool
-    missing from it makes the guided arm sink or rise under the operator's hand.
-    """
-    if "krc_tool_no" not in stats:
-        return []  # not an FRI robot
-    if int(stats.get("krl_version", 0)) < 2:
-        return ["cannot tell the tool load data: the KRL program does not report it (handshake "
-                "version < 2); install tactcal_fri.src/.dat from this tactcal version"]
-    if int(stats["krc_tool_no"]) <= 0:
-        return ["the KRL program selects no tool (TOOL_NO 0 in tactcal_fri.dat): set the "
-                "tactile tool's TOOL_DATA/LOAD_DATA and TOOL_NO (docs/bringup.md)"]
-    if float(stats["krc_load_kg"]) <= 0.0:
-        return [f"tool {stats['krc_tool_no']} has no load ($LOAD.M 0): enter the tool's mass and "
-                "centre of mass in LOAD_DATA (docs/bringup.md), or the guided arm sinks or rises"]
-    return []
+    """The ``robot`` object of doctor's JSON (:func:`tactcal.health.robot.check_robot`)."""
+    return check_robot(url, duration, ctx).as_dict()
 
 
 @app.command()

@@ -18,8 +18,8 @@ from rich.console import Console, Group
 from rich.live import Live
 from rich.text import Text
 
-from tactcal.commands.doctor_sensor import sensor_context
 from tactcal.devices import sensor_stats
+from tactcal.health.sensor import sensor_context
 from tactcal.profile import SensorProfile
 from tactcal.registry import DeviceContext, open_sensor
 from tactcal.tactile import Contact, FeatureExtractor
