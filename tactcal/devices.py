@@ -149,6 +149,14 @@ class Describes(Protocol):
 
 
 @runtime_checkable
+class ListensOn(Protocol):
+    """A driver bound to a network address of this host once it is made (FRI's UDP port;
+    port 0 in its URL takes a free one, which this names)."""
+
+    address: tuple[str, int]
+
+
+@runtime_checkable
 class Preflights(Protocol):
     """A driver with cheap checks to run after it is made and before any file is (a port that
     is not there, a lock held by another run)."""

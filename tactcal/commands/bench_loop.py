@@ -92,16 +92,17 @@ def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,
     With ``rt_priority`` both the driver's loop and the KRC's cycle run under
     SCHED_FIFO, as they would on a real-time PC and a real KRC.
     """
-    from tactcal.devices import ControlMode
-    from tactcal.drivers.fri.driver import robot_from_url
-    from tactcal.registry import DeviceContext
+    from tactcal.devices import ControlMode, ListensOn, robot_stats
+    from tactcal.registry import DeviceContext, open_robot
     from tactcal.sim.process import EmulatorProcess
 
     # missed=100: an emulator process on a shared machine can stall for a few cycles, which a
     # real KRC does not; the KRC's own count below shows every answer that was late
     rt = f"&rt={rt_priority}" if rt_priority else ""
-    robot = robot_from_url("fri://127.0.0.1:0?krc=127.0.0.1&timeout=60&handshake_timeout=60"
-                           f"&missed=100{rt}", DeviceContext(profile, None))
+    robot = open_robot("fri://127.0.0.1:0?krc=127.0.0.1&timeout=60&handshake_timeout=60"
+                       f"&missed=100{rt}", DeviceContext(profile, None))
+    if not isinstance(robot, ListensOn):  # the KRC is told where to send
+        raise DeviceError("bench loop: the fri:// driver does not say which port it listens on")
     port = robot.address[1]
     child = EmulatorProcess(["sim", "krc", "--remote", f"127.0.0.1:{port}",
                              "--cycle-ms", f"{cycle_s * 1000:g}", "--robot-profile", profile_arg,
@@ -115,7 +116,7 @@ def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,
         st = robot.open()
         st = robot.set_mode(ControlMode.POSITION)
         tick.reset(st.q_cmd)
-        n0 = robot.stats()
+        n0 = robot_stats(robot)
         t_end = time.monotonic() + duration
         q = st.q_cmd
         while st.host_time < t_end:
@@ -125,12 +126,12 @@ def live(tick: ControlTick, profile, profile_arg: str, cycle_s: float,
             robot.command(q)
             st = robot.read()
         robot.command(q)
-        n1 = robot.stats()
+        n1 = robot_stats(robot)
         robot.set_mode(ControlMode.MONITOR)
     except (SafetyStop, DeviceError) as exc:
         result["ended"] = str(exc)
-        n0 = n0 if "n0" in locals() else robot.stats()
-        n1 = robot.stats()
+        n0 = n0 if "n0" in locals() else robot_stats(robot)
+        n1 = robot_stats(robot)
     finally:
         gc.unfreeze()
         robot.close()
