@@ -144,9 +144,10 @@ def _feed(url: str, ctx: DeviceContext) -> ReplayFeed:
 
 def _cycle_s(session: Session, ctx: DeviceContext) -> float:
     meta = session.metadata
-    for value in (meta.get("cycle_s"), (meta.get("robot") or {}).get("fri_cycle_s")
-                  if isinstance(meta.get("robot"), dict) else None,
-                  getattr(ctx.robot_profile, "fri_cycle_s", None)):
+    robot = meta.get("robot") if isinstance(meta.get("robot"), dict) else {}
+    # the profile as recorded (fri_cycle_s: a recording made before the profile's fri: section)
+    for value in (meta.get("cycle_s"), robot.get("cycle_s"), robot.get("fri_cycle_s"),
+                  ctx.robot_profile.cycle_s if ctx.robot_profile is not None else None):
         if isinstance(value, int | float) and value > 0:
             return float(value)
     if session.n_ticks > 1:

@@ -116,13 +116,13 @@ def _options(url: str, known: tuple[str, ...]) -> dict[str, str]:
 
 def robot_from_url(url: str, ctx: DeviceContext) -> SimRobot:
     query = _options(url, ("cycle",))
-    cycle = ctx.robot_profile.fri_cycle_s
+    cycle = ctx.robot_profile.cycle_s
     if "cycle" in query:
         try:
             cycle = float(query["cycle"])
         except ValueError:
             cycle = float("nan")
-        if not 0.001 <= cycle <= 0.1:  # as the profile's fri_cycle_s; 'not' also catches nan
+        if not 0.001 <= cycle <= 0.1:  # as the profile's cycle_s; 'not' also catches nan
             raise UrlError(f"sim URL '{url}': cycle={query['cycle']!r} must be a cycle time "
                            "in 0.001..0.1 s")
     return SimRobot(_world(ctx), ctx.robot_profile, cycle)

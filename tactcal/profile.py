@@ -64,6 +64,40 @@ class KinematicAccuracy(_Strict):
     source: str = ""
 
 
+class FriSettings(_Strict):
+    """The ``fri:`` section: what only the FRI 1.x driver (drivers/fri) reads."""
+
+    min_quality_start: int = Field(3, ge=1, le=3)
+    min_quality_run: int = Field(2, ge=1, le=3)
+    # joint impedance: the paper runs 500 Nm/rad; 5000 Nm/rad is the top of the LWR 4's
+    # joint-stiffness range as commonly quoted (the KRC clips beyond its own limit)
+    stiffness_nm_rad: float = Field(500.0, ge=0.0, le=5000.0)
+    damping: float = Field(0.4, ge=0.0, le=1.0)
+    # blind cycles before a safe stop: 50 is 0.2 s at the 4 ms cycle
+    missed_cycles_stop: int = Field(5, ge=1, le=50)
+    # hand guiding runs in T1, where the KRC stops on "excessive commanded joint speed" at
+    # about 0.24 rad/s and 0.5-0.8 rad/s^2 (CentroEPiaggio/kuka-lwr issues #85, #89): the
+    # set-point that follows a guided arm (GRAVITY mode) stays under these, whatever the
+    # other caps say
+    t1_max_joint_velocity_rad_s: float = Field(0.2, gt=0.0, le=0.24)
+    t1_max_joint_acceleration_rad_s2: float = Field(0.5, gt=0.0, le=0.5)
+    guiding_max_lag_rad: float = Field(
+        0.05, gt=0.0, le=0.1, description="set-point behind a guided arm beyond this: stop")
+    stiffness_ramp_s: float = Field(
+        0.5, ge=0.0, le=5.0, description="stiffness rises from 0 to stiffness_nm_rad over this")
+
+
+# the robot profile's flat keys of before the fri: section, and where each is now
+MOVED_ROBOT_KEYS = {
+    "fri_cycle_s": "cycle_s",
+    **{f"fri_{k}": f"fri.{k}" for k in ("min_quality_start", "min_quality_run",
+                                         "stiffness_nm_rad", "damping", "missed_cycles_stop",
+                                         "stiffness_ramp_s")},
+    **{k: f"fri.{k}" for k in ("t1_max_joint_velocity_rad_s", "t1_max_joint_acceleration_rad_s2",
+                               "guiding_max_lag_rad")},
+}
+
+
 class RobotProfile(_Strict):
     name: str
     urdf: str = Field(description="URDF path (relative to the profile) or 'example-robot-data:REL'")
@@ -78,25 +112,10 @@ class RobotProfile(_Strict):
         0.05, gt=0.0, le=0.2, description="|q_cmd - q_msr| beyond this on any joint is a fault"
     )  # 0.2 rad (11 deg) behind the command is a collision, not compliance
     home_q: list[float]
-    fri_cycle_s: float = Field(0.004, ge=0.001, le=0.1)
-    fri_min_quality_start: int = Field(3, ge=1, le=3)
-    fri_min_quality_run: int = Field(2, ge=1, le=3)
-    # joint impedance: the paper runs 500 Nm/rad; 5000 Nm/rad is the top of the LWR 4's
-    # joint-stiffness range as commonly quoted (the KRC clips beyond its own limit)
-    fri_stiffness_nm_rad: float = Field(500.0, ge=0.0, le=5000.0)
-    fri_damping: float = Field(0.4, ge=0.0, le=1.0)
-    # blind cycles before a safe stop: 50 is 0.2 s at the 4 ms cycle
-    fri_missed_cycles_stop: int = Field(5, ge=1, le=50)
-    # hand guiding runs in T1, where the KRC stops on "excessive commanded joint speed" at
-    # about 0.24 rad/s and 0.5-0.8 rad/s^2 (CentroEPiaggio/kuka-lwr issues #85, #89): the
-    # set-point that follows a guided arm stays under these, whatever the other caps say
-    t1_max_joint_velocity_rad_s: float = Field(0.2, gt=0.0, le=0.24)
-    t1_max_joint_acceleration_rad_s2: float = Field(0.5, gt=0.0, le=0.5)
-    guiding_max_lag_rad: float = Field(
-        0.05, gt=0.0, le=0.1, description="set-point behind a guided arm beyond this: stop")
-    fri_stiffness_ramp_s: float = Field(
-        0.5, ge=0.0, le=5.0, description="stiffness rises from 0 to fri_stiffness over this")
+    # the cycle the arm is driven at: FRI's friOpen period on the LWR, the simulation's step
+    cycle_s: float = Field(0.004, ge=0.001, le=0.1)
     kinematic_accuracy: KinematicAccuracy = KinematicAccuracy()
+    fri: FriSettings = FriSettings()
 
     @model_validator(mode="after")
     def _home_matches_joints(self) -> RobotProfile:
@@ -475,7 +494,11 @@ def _problem(model: type[BaseModel], err: ValidationError) -> tuple[tuple, str]:
     if head and _field(model, (*loc, head.group(1))) is not None:
         # a check across fields names the field it refuses: make it the key
         loc, msg = (*loc, head.group(1)), msg[head.end():]
-    if e["type"] == "extra_forbidden":
+    if (e["type"] == "extra_forbidden" and model is RobotProfile and len(loc) == 1
+            and loc[0] in MOVED_ROBOT_KEYS):
+        new = MOVED_ROBOT_KEYS[loc[0]]
+        msg = f"moved: it is now {new}" + (" (in the fri: section)" if "." in new else "")
+    elif e["type"] == "extra_forbidden":
         parent = _field(model, loc[:-1]) if len(loc) > 1 else None
         section = parent[1].annotation if parent else model
         if isinstance(section, type) and issubclass(section, BaseModel):

@@ -802,7 +802,7 @@ def test_a_fault_in_teach_in_with_a_lagging_set_point_gives_no_step(fault: str) 
             r.robot.set_mode(ControlMode.MONITOR)  # while the hand moves
         elif fault == "request":  # not a fault: teach-in ends, the procedure goes on stiff
             r.robot.set_mode(ControlMode.POSITION)
-            r.cycles(int((RP.fri_stiffness_ramp_s + 0.3) / CYCLE))
+            r.cycles(int((RP.fri.stiffness_ramp_s + 0.3) / CYCLE))
         else:
             v[0] = 2.5 * g.v_max
             with pytest.raises(SafetyStop, match="teach-in stopped"):
@@ -813,11 +813,11 @@ def test_a_fault_in_teach_in_with_a_lagging_set_point_gives_no_step(fault: str) 
         q = np.array(sent.q)[np.array(sent.in_cmd)]
         k = np.array(sent.k)[np.array(sent.in_cmd)]
         msr = np.array(sent.q_msr)[np.array(sent.in_cmd)]
-        k_max = RP.fri_stiffness_nm_rad
+        k_max = RP.fri.stiffness_nm_rad
         dk = np.diff(k[:, 0])
         # stiffness: from 0 to the profile's, never a step larger than the ramp allows
         assert k[0, 0] == 0.0 and k[-1, 0] == pytest.approx(k_max)
-        assert dk.max() <= k_max / RP.fri_stiffness_ramp_s * CYCLE * 1.001
+        assert dk.max() <= k_max / RP.fri.stiffness_ramp_s * CYCLE * 1.001
         # position: no step beyond the T1 speed, and on the arm when the stiffness rises
         assert np.abs(np.diff(q, axis=0)).max() <= g.v_max * CYCLE * 1.01
         first = int(np.argmax(k[:, 0] > 0))
@@ -839,7 +839,7 @@ def test_teach_in_stops_when_the_hand_is_faster_than_t1_allows(rig: Rig) -> None
             _hand(rig.world, v, CYCLE)
     assert "guide it more slowly" in str(info.value)
     s = rig.krc.stats()
-    assert s["errors"] == [] and s["max_cmd_speed"] <= RP.t1_max_joint_velocity_rad_s * 1.01
+    assert s["errors"] == [] and s["max_cmd_speed"] <= RP.fri.t1_max_joint_velocity_rad_s * 1.01
 
 
 def test_gravity_needs_the_measurement_to_report_joint_impedance(rig: Rig) -> None:
@@ -903,7 +903,7 @@ def test_while_the_krc_reports_t1_every_command_stays_under_t1s_limits() -> None
     # /kuka-lwr issues #85, #89); the emulated KRC trips there, the driver keeps under the profile's
     from tactcal.drivers.fri.krc_emulator import KrlSettings
 
-    for op, v_max in ((hs.OP_T1, RP.t1_max_joint_velocity_rad_s),
+    for op, v_max in ((hs.OP_T1, RP.fri.t1_max_joint_velocity_rad_s),
                       (hs.OP_AUT, RP.max_joint_velocity_rad_s)):
         r = Rig()
         r.krc.krl = KrlSettings(op_mode=op)

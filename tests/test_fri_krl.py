@@ -154,10 +154,10 @@ def test_t1_limits_are_at_or_under_the_field_reports() -> None:
     # CentroEPiaggio/kuka-lwr issues #85/#89: "excessive commanded joint speed (in T1)"; the
     # limits used there: 0.24 rad/s, 0.5-0.8 rad/s^2
     rp = load_robot("lwr4plus")
-    assert rp.t1_max_joint_velocity_rad_s <= 0.24
-    assert rp.t1_max_joint_acceleration_rad_s2 <= 0.5
-    with pytest.raises(ProfileError, match="t1_max_joint_velocity_rad_s"):
-        load_profile("robot", "lwr4plus", {"t1_max_joint_velocity_rad_s": 0.35})
+    assert rp.fri.t1_max_joint_velocity_rad_s <= 0.24
+    assert rp.fri.t1_max_joint_acceleration_rad_s2 <= 0.5
+    with pytest.raises(ProfileError, match="fri.t1_max_joint_velocity_rad_s: .*allowed"):
+        load_profile("robot", "lwr4plus", {"fri": {"t1_max_joint_velocity_rad_s": 0.35}})
 
 
 def test_the_emulated_krc_runs_the_shipped_dat_values() -> None:

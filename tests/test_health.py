@@ -20,7 +20,7 @@ RP, SP = load_robot("lwr4plus"), load_sensor("myrmex16")
 def test_a_simulated_robot_is_healthy_with_typed_figures():
     h = check_robot("sim://", 0.2, DeviceContext(RP, SP))
     assert isinstance(h, RobotHealth) and h.healthy and h.linked
-    assert h.packets > 0 and h.cycle_s == RP.fri_cycle_s
+    assert h.packets > 0 and h.cycle_s == RP.cycle_s
     assert h.q_rad.shape == (7,) and np.allclose(h.q_rad, RP.home_q, atol=1e-3)
     assert np.allclose(h.g_T_e, ArmModel(RP).fk(h.q_rad))
     assert not [c for c in h.checks if c.status is Status.FAIL]

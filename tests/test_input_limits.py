@@ -120,15 +120,28 @@ def test_force_cap_in_a_profile_file(tmp_path):
 
 
 @pytest.mark.parametrize("text,key", [
-    ("fri_stiffness_nm_rad: 1.0e6", "fri_stiffness_nm_rad"),
+    ("fri: {stiffness_nm_rad: 1.0e6}", "fri.stiffness_nm_rad"),
     ("max_tracking_error_rad: 3.0", "max_tracking_error_rad"),
-    ("fri_missed_cycles_stop: 100000", "fri_missed_cycles_stop"),
+    ("fri: {missed_cycles_stop: 100000}", "fri.missed_cycles_stop"),
 ])
 def test_robot_safety_values_bounded(tmp_path, text, key):
     p = tmp_path / "r.yaml"
     p.write_text(_drop_key(load_robot_text(), key) + f"\n{text}\n")
     with pytest.raises(ProfileError, match=rf"{p}: {key}: .*allowed"):
         load_robot(str(p))
+
+
+@pytest.mark.parametrize("old,new", [
+    ("fri_damping", "fri.damping (in the fri: section)"),
+    ("t1_max_joint_velocity_rad_s", "fri.t1_max_joint_velocity_rad_s (in the fri: section)"),
+    ("fri_cycle_s", "cycle_s"),
+])
+def test_a_flat_fri_key_of_an_older_profile_names_its_new_place(tmp_path, old, new):
+    p = tmp_path / "r.yaml"
+    p.write_text(_drop_key(load_robot_text(), "cycle_s") + f"\n{old}: 0.004\n")
+    with pytest.raises(ProfileError) as exc:
+        load_robot(str(p))
+    assert str(exc.value) == f"{p}: {old}: moved: it is now {new}"
 
 
 @pytest.mark.parametrize("text,key", [

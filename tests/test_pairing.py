@@ -195,7 +195,7 @@ def test_late_frames_calibrate_as_well_and_replay_identically(profiles, tmp_path
     rec = McapRecorder(path, joint_names=rp.joints, flange_pose=ArmModel(rp).fk)
     rec.metadata({"command": "test", "robot": rp.model_dump()})
     sensor = LateSensor(SimSensor(world, sp))
-    result = Calibration(SimRobot(world, rp, rp.fri_cycle_s), sensor, rp, sp, pp,
+    result = Calibration(SimRobot(world, rp, rp.cycle_s), sensor, rp, sp, pp,
                          recorder=rec).run()
     rec.close()
     t_err, r_err = pose_errors(result.frame.T, world.e_T_s)

@@ -10,7 +10,7 @@ Options:
 ``handshake_timeout=10`` seconds to wait for the KRC to enter / leave command mode;
 ``late=0.9`` an answer later than this share of the cycle counts as late;
 ``missed=N`` cycles without a packet that end the run (default: the profile's
-``fri_missed_cycles_stop``); ``finish=1`` asks the KRL program to close FRI on ``close()``;
+``fri.missed_cycles_stop``); ``finish=1`` asks the KRL program to close FRI on ``close()``;
 ``rt=PRIORITY`` (1..99) runs the thread that opens the driver (and so answers the
 KRC) under SCHED_FIFO until ``close()``: at a 1 ms cycle an ordinary thread is
 preempted often enough to miss more than one answer in a thousand.
@@ -27,9 +27,9 @@ raises :class:`tactcal.errors.SafetyStop`.
 
 While a person guides the arm (GRAVITY: zero stiffness) the set-point follows
 the measured joints within the profile's T1 limits, and teach-in stops when it
-falls more than ``guiding_max_lag_rad`` behind (a hand too fast for T1). Leaving
+falls more than ``fri.guiding_max_lag_rad`` behind (a hand too fast for T1). Leaving
 GRAVITY (by request or on a fault) first brings the set-point onto the measured
-joints, then raises the stiffness over ``fri_stiffness_ramp_s``: no step in
+joints, then raises the stiffness over ``fri.stiffness_ramp_s``: no step in
 commanded position or stiffness. GRAVITY is entered only from a stiff command
 mode, after the measurement reports the joint impedance controller.
 """
@@ -120,8 +120,8 @@ class FriRobot:
         # the KRC's T1 monitor stops the arm on "excessive commanded joint speed"): T1's limits
         lim = self.limits
         self.guide_limits = JointLimits(
-            lim.lower, lim.upper, min(lim.v_max, profile.t1_max_joint_velocity_rad_s),
-            min(lim.a_max, profile.t1_max_joint_acceleration_rad_s2))
+            lim.lower, lim.upper, min(lim.v_max, profile.fri.t1_max_joint_velocity_rad_s),
+            min(lim.a_max, profile.fri.t1_max_joint_acceleration_rad_s2))
         # in T1 without a hand on the arm the KRC monitors the commanded speed; the servo's
         # force control needs the profile's acceleration (0.5 rad/s^2 lost the contact in settle)
         self.t1_limits = JointLimits(lim.lower, lim.upper, self.guide_limits.v_max, lim.a_max)
@@ -130,14 +130,14 @@ class FriRobot:
         self.timeout_s = timeout_s
         self.handshake_timeout_s = handshake_timeout_s
         self.late_share = late_share
-        self.missed_cycles = int(missed_cycles or profile.fri_missed_cycles_stop)
+        self.missed_cycles = int(missed_cycles or profile.fri.missed_cycles_stop)
         self.finish = finish
         self.rt_priority = int(rt_priority)
         self.realtime = "off"  # what scheduling the answering thread got, for stats()
         self._rt_entered = False
         self._old_switch: float | None = None
         self.krc = krc
-        self.cycle_s = float(profile.fri_cycle_s)
+        self.cycle_s = float(profile.cycle_s)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -175,7 +175,7 @@ class FriRobot:
         self._tx_real = cmd["krl_real"]
         self._tx_int[hs.VERSION_I] = hs.HANDSHAKE_VERSION
         self._tx_int[hs.STRATEGY_I] = self.strategy
-        self._tx_int[hs.MIN_QUALITY_I] = profile.fri_min_quality_start
+        self._tx_int[hs.MIN_QUALITY_I] = profile.fri.min_quality_start
         self._send_seq = 0
         # what the arm is told
         self._mode = ControlMode.MONITOR
@@ -194,7 +194,7 @@ class FriRobot:
         self._stiffness = 0.0  # sent now (rises towards _stiffness_goal, falls at once)
         self._stiffness_goal = 0.0
         self._q_msr_prev: np.ndarray | None = None  # the guided arm's last measurement
-        self._set_stiffness(float(profile.fri_stiffness_nm_rad), float(profile.fri_damping))
+        self._set_stiffness(float(profile.fri.stiffness_nm_rad), float(profile.fri.damping))
         # the current measurement
         self._state: RobotState | None = None
         self._msr_seq = 0
@@ -510,11 +510,11 @@ class FriRobot:
     def _set_stiffness(self, stiffness: float, damping: float, ramp: bool = False) -> None:
         """The joint stiffness of the command packets (never the KRL's $STIFFNESS).
 
-        With ``ramp`` a rise is spread over the profile's ``fri_stiffness_ramp_s``
+        With ``ramp`` a rise is spread over the profile's ``fri.stiffness_ramp_s``
         (advanced once per answer in command mode); a fall is always at once.
         """
         self._stiffness_goal = stiffness
-        if not ramp or stiffness < self._stiffness or self.profile.fri_stiffness_ramp_s <= 0:
+        if not ramp or stiffness < self._stiffness or self.profile.fri.stiffness_ramp_s <= 0:
             self._stiffness = stiffness
         self._tx_stiff[:] = self._stiffness
         self._tx_damp[:] = damping
@@ -522,7 +522,7 @@ class FriRobot:
     def _ramp_stiffness(self) -> None:
         if self._stiffness >= self._stiffness_goal:
             return
-        rate = float(self.profile.fri_stiffness_nm_rad) / self.profile.fri_stiffness_ramp_s
+        rate = float(self.profile.fri.stiffness_nm_rad) / self.profile.fri.stiffness_ramp_s
         self._stiffness = min(self._stiffness_goal, self._stiffness + rate * self.cycle_s)
         self._tx_stiff[:] = self._stiffness
 
@@ -665,14 +665,14 @@ class FriRobot:
         if self._fri_state != wire.STATE_CMD and not self._leaving:
             self._fault(f"the KRC left command mode on its own ({self._link()}); the arm was "
                         "stopped; check the network and the load on this PC, then start again")
-        if self._quality < self.profile.fri_min_quality_run:
+        if self._quality < self.profile.fri.min_quality_run:
             self._fault(f"the FRI link quality fell below "
-                        f"{wire.QUALITY_NAMES[self.profile.fri_min_quality_run]} ({self._link()}); "
+                        f"{wire.QUALITY_NAMES[self.profile.fri.min_quality_run]} ({self._link()}); "
                         "the arm is held; check the network and the load on this PC, then start "
                         "again")
         if self._mode == ControlMode.GRAVITY and not self._leaving:
             lag = np.abs(self._q_out - st.q)
-            if lag.max() > self.profile.guiding_max_lag_rad:
+            if lag.max() > self.profile.fri.guiding_max_lag_rad:
                 j = int(lag.argmax())
                 g = self.guide_limits
                 self._fault(f"teach-in stopped: the hand moved joint {j + 1} faster than the "
@@ -788,9 +788,9 @@ class FriRobot:
             self._flags = wire.FLAG_JNTPOS
         self._refuse_inside_margin(st.q_cmd)
         # command mode always starts stiff; GRAVITY follows once the controller is confirmed
-        self._set_stiffness(float(self.profile.fri_stiffness_nm_rad),
-                            float(self.profile.fri_damping))
-        q_min = self.profile.fri_min_quality_start
+        self._set_stiffness(float(self.profile.fri.stiffness_nm_rad),
+                            float(self.profile.fri.damping))
+        q_min = self.profile.fri.min_quality_start
         self._wait(lambda s: (self._quality >= q_min
                               and int(self._krl[hs.KRL_STATE_I]) == hs.KRL_READY),
                    f"the link did not reach quality {wire.QUALITY_NAMES[q_min]} with the KRL "
@@ -860,7 +860,7 @@ class FriRobot:
                     f"FRI: the KRC reports controller '{name}', not joint impedance: no gravity "
                     "compensation; check that tactcal_fri.src commits $STIFFNESS.STRATEGY 30 "
                     "(control=impedance)")
-            self._set_stiffness(0.0, float(self.profile.fri_damping))
+            self._set_stiffness(0.0, float(self.profile.fri.damping))
             self._q_msr_prev = None
             self._mode = mode
             self._state.mode = mode
@@ -875,13 +875,13 @@ class FriRobot:
         """GRAVITY -> stiff: set-point onto the measured joints, then ramp the stiffness.
 
         Still at zero stiffness the set-point approaches the arm (T1 limits, the
-        KRC ignores it); then the stiffness rises over ``fri_stiffness_ramp_s``
+        KRC ignores it); then the stiffness rises over ``fri.stiffness_ramp_s``
         (once per answer). ``check`` (a request): faults of the link are raised,
         and the caller's commands go on during the rise (its phase clock must not
         stall for it); otherwise (a safe stop's first part) the set-point holds
         there until the arm is stiff. Returns the hold position.
         """
-        k, d = float(self.profile.fri_stiffness_nm_rad), float(self.profile.fri_damping)
+        k, d = float(self.profile.fri.stiffness_nm_rad), float(self.profile.fri.damping)
 
         def on_arm(s: RobotState) -> bool:
             return float(np.abs(self._q_out - s.q).max()) < _CONVERGE_TOL
@@ -896,7 +896,7 @@ class FriRobot:
         self._mode = ControlMode.POSITION  # hold, while the stiffness rises
         self._set_stiffness(k, d, ramp=True)
         if not check:  # a stop: hold here until stiff; a request: the caller's commands follow
-            end = time.monotonic() + self.profile.fri_stiffness_ramp_s + 2.0
+            end = time.monotonic() + self.profile.fri.stiffness_ramp_s + 2.0
             while self._stiffness < k and time.monotonic() < end:
                 self._serve_for(self.cycle_s, hold)
         return hold

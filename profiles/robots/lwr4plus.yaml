@@ -11,18 +11,20 @@ max_angular_speed_rad_s: 0.3
 max_tracking_error_rad: 0.05
 # elbow bent, wrist tilted: well inside the limits, away from singularities
 home_q: [0.0, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0]
-fri_cycle_s: 0.004
-fri_min_quality_start: 3           # PERFECT before command mode
-fri_min_quality_run: 2             # OK to continue
-fri_stiffness_nm_rad: 500.0        # the paper's joint-space compliance
-fri_damping: 0.4
-fri_missed_cycles_stop: 5
-# a person guiding the arm (teach-in, T1): the set-point following the hand keeps
-# under the KRC's T1 monitor (0.24 rad/s, 0.5-0.8 rad/s^2 in public field reports)
-t1_max_joint_velocity_rad_s: 0.2
-t1_max_joint_acceleration_rad_s2: 0.5
-guiding_max_lag_rad: 0.05          # set-point this far behind the hand (too fast for T1): stop
-fri_stiffness_ramp_s: 0.5          # 0 -> 500 Nm/rad after teach-in or a fault in it
+cycle_s: 0.004                     # the FRI cycle (CYCLE_MS in tactcal_fri.dat)
+# what only the FRI 1.x driver reads
+fri:
+  min_quality_start: 3             # PERFECT before command mode
+  min_quality_run: 2               # OK to continue
+  stiffness_nm_rad: 500.0          # the paper's joint-space compliance
+  damping: 0.4
+  missed_cycles_stop: 5
+  # a person guiding the arm (teach-in, T1): the set-point following the hand keeps
+  # under the KRC's T1 monitor (0.24 rad/s, 0.5-0.8 rad/s^2 in public field reports)
+  t1_max_joint_velocity_rad_s: 0.2
+  t1_max_joint_acceleration_rad_s2: 0.5
+  guiding_max_lag_rad: 0.05        # set-point this far behind the hand (too fast for T1): stop
+  stiffness_ramp_s: 0.5            # 0 -> 500 Nm/rad after teach-in or a fault in it
 # How far a real LWR 4+ may differ from this URDF, 1-sigma per joint (harsh simulation, and
 # what the frame's covariance should carry). No per-joint figure is published: see source.
 kinematic_accuracy:

@@ -42,7 +42,7 @@ def write_synthetic_session(path: Path, seconds: float = 60.0, rate_hz: float = 
     names = [f"lwr_arm_{i}_joint" for i in range(7)]
     rec = McapRecorder(path, force=force, joint_names=names)
     rec.metadata({"command": "synthetic", "seed": seed, "cycle_s": dt,
-                  "robot": {"joints": names, "fri_cycle_s": dt}})
+                  "robot": {"joints": names, "cycle_s": dt}})
     yy, xx = np.mgrid[0:16, 0:16]
     baseline = 400.0
     q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])

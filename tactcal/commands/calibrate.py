@@ -116,14 +116,14 @@ def calibrate(
     _check_report(report, force)
     setup = load_profiles(profile, sensor_profile, procedure, overrides)
     rec_path = Path(record or default_session_path("calibrate"))
-    outputs.check_recording(rec_path, force_record, "calibrate", setup.robot_profile.fri_cycle_s)
+    outputs.check_recording(rec_path, force_record, "calibrate", setup.robot_profile.cycle_s)
     cell = None
     if sim:
         sim_world(setup, seed, sim_noise, sim_tool)
         robot, sensor = "sim://", "sim://"
         if wire:
             cell, robot, sensor = start_sim_cell(profile, sensor_profile,
-                                                 setup.robot_profile.fri_cycle_s, seed, sim_noise,
+                                                 setup.robot_profile.cycle_s, seed, sim_noise,
                                                  sim_tool, setup.world.e_T_s)
             setup.stoppers.append(cell.stop)
     elif wire:

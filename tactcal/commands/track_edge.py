@@ -185,7 +185,7 @@ def track_edge(
     if replay is None or record is not None:
         rec_path = Path(record or default_session_path("track-edge"))
         outputs.check_recording(rec_path, force_record, "track-edge",
-                                setup.robot_profile.fri_cycle_s)
+                                setup.robot_profile.cycle_s)
     edge = None
     if sim:
         setup.world = _edge_world(setup, seed, sim_noise, sim_tool, sim_edge)

@@ -106,7 +106,7 @@ def verify(
     rec_path = None  # verify --replay records nothing unless asked to
     if replay is None or record is not None:
         rec_path = Path(record or default_session_path("verify"))
-        outputs.check_recording(rec_path, force_record, "verify", setup.robot_profile.fri_cycle_s)
+        outputs.check_recording(rec_path, force_record, "verify", setup.robot_profile.cycle_s)
     truth = None
     if sim:
         truth = sim_world(setup, seed, sim_noise, sim_tool).e_T_s

@@ -125,7 +125,7 @@ def check_robot(url: str, duration_s: float, ctx: DeviceContext) -> RobotHealth:
     health.error = st.error
     health.q_rad = np.array(st.q, dtype=np.float64)
     health.g_T_e = ArmModel(profile).fk(st.q)
-    need = profile.fri_min_quality_run
+    need = profile.fri.min_quality_run
     if st.quality < need:
         checks.append(Check("link quality", Status.FAIL,
                             f"link quality {health.quality_name} is below what a run needs; "
