@@ -52,6 +52,20 @@ def sensor(emu):
     drv.close()
 
 
+def _decoded_frames(sensor: AgniSensor) -> list[np.ndarray]:
+    """Every image the parser passes on from now on (a spy on the driver's decoder)."""
+    seen: list[np.ndarray] = []
+    decode = sensor._codec.decode
+
+    def spy(payload):
+        raw = decode(payload)
+        seen.extend(raw)
+        return raw
+
+    sensor._codec.decode = spy
+    return seen
+
+
 def _frames_after(sensor: AgniSensor, n: int) -> None:
     target = sensor.stats()["frames"] + n
     assert wait_for(lambda: sensor.stats()["frames"] >= target), sensor.stats()
@@ -172,7 +186,7 @@ def test_url_options():
                                          ("truncate", "truncated")])
 def test_resynchronises_after_each_fault_and_never_hands_out_a_bad_frame(emu, sensor, still,
                                                                          kind, error):
-    q = sensor.frame_queue()
+    frames = _decoded_frames(sensor)
     _frames_after(sensor, 5)
     for _ in range(3):
         emu.inject(kind, 30 if kind == "garbage" else None)
@@ -180,13 +194,8 @@ def test_resynchronises_after_each_fault_and_never_hands_out_a_bad_frame(emu, se
     s = sensor.stats()
     assert s["errors"][error] == 3
     assert s["errors_total"] == 3
-    frames = []
-    while not q.empty():
-        frames.append(q.get_nowait())
     assert len(frames) >= 15
-    assert all(np.array_equal(f.raw, still.image) for f in frames)  # nothing corrupted got out
-    seqs = [f.seq for f in frames]
-    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert all(np.array_equal(raw, still.image) for raw in frames)  # nothing corrupted got out
     expected_drops = 0 if kind == "garbage" else 3  # a damaged frame is a missing frame
     assert s["dropped"] == expected_drops
 
@@ -195,13 +204,11 @@ def test_random_fault_stream_keeps_every_good_frame(still):
     plan = FaultPlan(rate=0.05, seed=3)
     with _emulate(still, 0.002, plan, profile=PROFILE) as emu2:
         with sensor_from_url(emu2.url, DeviceContext(sensor_profile=PROFILE)) as drv:
-            q = drv.frame_queue()
+            got = _decoded_frames(drv)
             _frames_after(drv, 300)
             s = drv.stats()
-            got = []
-            while not q.empty():
-                got.append(q.get_nowait())
-            assert all(np.array_equal(f.raw, still.image) for f in got)
+            assert len(got) >= 300
+            assert all(np.array_equal(raw, still.image) for raw in got)
             assert s["errors_total"] > 0
             sent_bad = emu2.faults_done["bitflip"] + emu2.faults_done["truncate"]
             # every bit flip and truncation cost one frame, nothing else went missing

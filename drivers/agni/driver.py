@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import collections
 import os
-import queue
 import select
 import threading
 import time
@@ -57,7 +56,6 @@ from .portlock import PortInUse, PortLock, holders
 DEFAULT_TICK_S = 1e-6
 DRIVER_KEYS = ("tick_s", "address", "timeout_s", "baudrate", "read_interval_s")
 STREAM_DIDS = frozenset({P.DID_ERROR, P.DID_DEBUG})  # replies expected while streaming
-QUEUE_SIZE = 8192  # recorder queue: about 4 s at 1.9 kHz
 _RATE_WINDOW = 1024  # frames in the rate estimate
 _INTERVAL_WINDOW = 64  # frame intervals in the nominal-interval estimate
 _LEARN_INTERVALS = 8  # intervals seen before drops are counted
@@ -112,7 +110,7 @@ def sensor_from_url(url: str, ctx: DeviceContext) -> AgniSensor:
 
 
 class AgniSensor:
-    """A 16 x 16 module: configure, stream on a thread, newest frame + recorder queue."""
+    """A 16 x 16 module: configure, stream on a thread, hand out the newest frame."""
 
     def __init__(self, port_url: str, profile: SensorProfile, *, url: str | None = None,
                  tick_s: float = DEFAULT_TICK_S, address: str = "learn",
@@ -149,14 +147,12 @@ class AgniSensor:
         self._baseline_ready = threading.Event()
         self._lost: str | None = None
         self._newest: TactileFrame | None = None
-        self._queue: queue.Queue | None = None
         self._open = False
 
         # statistics (written by the reader thread only)
         self._frames = 0
         self._dropped = 0
         self._repeated_ts = 0
-        self._queue_overflow = 0
         self._device_errors = 0
         self._last_device_error = ""
         self._other_replies = 0
@@ -274,12 +270,6 @@ class AgniSensor:
 
     # ------------------------------------------------------------------ extras
 
-    def frame_queue(self) -> queue.Queue:
-        """Every frame for the recorder (created on first call; oldest dropped when full)."""
-        if self._queue is None:
-            self._queue = queue.Queue(maxsize=QUEUE_SIZE)
-        return self._queue
-
     def stats(self) -> dict:
         now = time.monotonic()
         newest = self._newest
@@ -318,7 +308,6 @@ class AgniSensor:
             "last_device_error": self._last_device_error,
             "age_s": (now - newest.host_time) if newest is not None else None,
             "device_time_s": newest.device_time if newest is not None else None,
-            "queue_overflow": self._queue_overflow,
             "lost": self._lost,
         }
 
@@ -526,7 +515,8 @@ class AgniSensor:
         n = raw.shape[0]
         if n == 0:
             return
-        pressure = np.subtract(raw, self.baseline, dtype=np.float32)
+        # only the newest frame is handed out: only its pressure is needed
+        pressure = np.subtract(raw[-1], self.baseline, dtype=np.float32)
         np.maximum(pressure, 0.0, out=pressure)
         tick_s = self.tick_s
         seq0 = self._frames
@@ -538,25 +528,7 @@ class AgniSensor:
             self._host_times.append(t)
         else:
             self._host_times.extend([t] * n)
-        q = self._queue
-        if q is not None:
-            for i in range(n - 1):
-                self._enqueue(q, TactileFrame(t, ticks[i] * tick_s, seq0 + i, raw[i], pressure[i]))
-        newest = TactileFrame(t, ticks[-1] * tick_s, seq0 + n - 1, raw[-1], pressure[-1])
-        if q is not None:
-            self._enqueue(q, newest)
-        self._newest = newest
-
-    def _enqueue(self, q: queue.Queue, frame: TactileFrame) -> None:
-        try:
-            q.put_nowait(frame)
-        except queue.Full:
-            try:
-                q.get_nowait()
-            except queue.Empty:
-                pass
-            self._queue_overflow += 1
-            q.put_nowait(frame)
+        self._newest = TactileFrame(t, ticks[-1] * tick_s, seq0 + n - 1, raw[-1], pressure)
 
     def _unwrap(self, stamps: list[int]) -> list[int]:
         """uint32 device stamps -> ticks since the first frame (unwrapped); counts drops."""
