@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tactcal.drivers.agni.module16 import DATA_LENGTH, Module16Codec
+from tactcal.drivers.agni.nibbles import AddressCheck
 from tactcal.profile import load_sensor
 
 PROFILE = load_sensor("myrmex16")
@@ -50,16 +51,15 @@ def test_encode_decode_round_trip(seed, permuted):
     imgs = np.random.default_rng(seed).integers(0, 4096, (3, 16, 16)).astype(np.uint16)
     payload = np.stack([np.frombuffer(codec.encode(i), np.uint8) for i in imgs])
     assert np.array_equal(codec.decode(payload), imgs)
-    assert codec.addresses_ok(payload).all()
-    assert all(codec.address_ok_at(codec.encode(i), 0) for i in imgs)
+    check = AddressCheck("check", profile.address_layout)  # the driver's validator
+    assert all(check(codec.encode(i), 0) for i in imgs)
 
 
 def test_address_check_catches_a_wrong_nibble():
     codec = Module16Codec(PROFILE)
     data = bytearray(codec.encode(np.full((16, 16), 100, np.uint16)))
     data[2 * 40 + 1] ^= 0x10  # word 40's channel nibble
-    assert not codec.address_ok_at(bytes(data), 0)
-    assert not codec.addresses_ok(np.frombuffer(bytes(data), np.uint8)[None])[0]
+    assert not AddressCheck("check", PROFILE.address_layout)(bytes(data), 0)
 
 
 def test_values_are_clipped_to_12_bits():

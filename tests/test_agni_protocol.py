@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from tactcal.drivers.agni import protocol as P
 from tactcal.drivers.agni.module16 import DATA_LENGTH, Module16Codec
+from tactcal.drivers.agni.nibbles import AddressCheck
 from tactcal.profile import load_sensor
 
 PROFILE = load_sensor("myrmex16")
@@ -26,8 +27,8 @@ def _frames(n: int, seed: int = 0) -> list[bytes]:
 
 
 def _parser(check_address: bool = True) -> P.ReplyParser:
-    return P.ReplyParser({1: DATA_LENGTH}, {1: CODEC.address_ok_at} if check_address else None,
-                         accept={1})
+    check = {1: AddressCheck("check", PROFILE.address_layout)} if check_address else None
+    return P.ReplyParser({1: DATA_LENGTH}, check, accept={1})
 
 
 def _feed_all(parser: P.ReplyParser, data: bytes, cuts: list[int]) -> list[bytes]:
@@ -95,7 +96,8 @@ def test_replies_round_trip_byte_by_byte():
 
 def test_commands_parse_as_the_device_sees_them():
     parser = P.CommandParser()
-    stream = P.cmd_stop() + P.cmd_period(1, 0.004) + P.cmd_periods({1: 0.001}) + P.cmd_ping()
+    stream = (P.cmd_stop() + P.cmd_period(1, 0.004) + P.cmd_periods({1: 0.001})
+              + P.command(P.DID_MASTER, P.CMD_ALIVE))
     cmds = []
     for i in range(0, len(stream), 3):
         cmds += parser.feed(stream[i:i + 3])

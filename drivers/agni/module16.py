@@ -18,7 +18,7 @@ import numpy as np
 from tactcal import taxel_maps
 from tactcal.profile import SensorProfile
 
-from .nibbles import layout_nibbles, signature_at
+from .nibbles import layout_nibbles
 
 ROWS = COLS = 16
 N_WORDS = ROWS * COLS
@@ -49,7 +49,6 @@ class Module16Codec:
         self.identity = bool(np.array_equal(self.taxel_of_word, np.arange(N_WORDS)))
         self.channels = expected_channels(profile.address_layout)
         self._address_bits = (self.channels << 12).astype(np.uint16)
-        self._expected_top = bytes(self.channels.astype(np.uint8).tolist())
 
     @staticmethod
     def words(payload: np.ndarray) -> np.ndarray:
@@ -64,19 +63,6 @@ class Module16Codec:
         if not self.identity:
             values = values[:, self.word_of_taxel]
         return values.reshape(w.shape[0], ROWS, COLS)
-
-    def addresses_ok(self, payload: np.ndarray) -> np.ndarray:
-        """Per frame: does every word carry the channel address of its slot?"""
-        w = self.words(payload)
-        return ((w >> 12) == self.channels).all(axis=1)
-
-    def address_ok_at(self, buf: bytes, start: int) -> bool:
-        """The same check on one frame's data inside ``buf`` (the parser's validator).
-
-        Bytes only (the high byte of each little-endian word, its top nibble
-        via a translation table): a few C calls, no NumPy overhead per frame.
-        """
-        return signature_at(buf, start) == self._expected_top
 
     def encode(self, raw: np.ndarray) -> bytes:
         """(16, 16) readings on the grid -> the 512 bytes the module sends."""

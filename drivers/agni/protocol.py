@@ -134,10 +134,6 @@ def cmd_serial_request() -> bytes:
     return command(DID_MASTER, CMD_SERIAL)
 
 
-def cmd_ping() -> bytes:
-    return command(DID_MASTER, CMD_ALIVE)
-
-
 def cmd_start_all() -> bytes:
     return command(DID_MASTER, CMD_START_ALL)
 
