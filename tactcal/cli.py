@@ -62,22 +62,30 @@ COMMAND_MODULES = {
 # Loops and estimators: one BLAS thread. The matrices are small or tall-and-thin (9 columns),
 # where a second thread costs more in hand-offs than it computes, and idle BLAS workers spin on
 # the core the control loop or an emulator needs (an 18000 x 9 SVD took 10x longer with two
-# threads on a 2-core machine). Set by the command line before NumPy loads, not by importing
-# the library; an explicit setting in the environment wins.
+# threads on a 2-core machine). Set by the command line for the commands that run a control
+# loop, an emulator or the estimators, before NumPy loads; not by importing the library, not
+# for export-urdf; an explicit setting in the environment wins.
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+LOOP_COMMANDS = ("calibrate", "verify", "doctor", "track-edge", "sim", "bench")
+
+
+def _command(argv: list[str]) -> str | None:
+    """The command word of ``argv`` (None: help, completion, --version)."""
+    words = [a for a in argv if not a.startswith("-")]
+    return words[0] if words else None
 
 
 def _register(argv: list[str] | None = None) -> None:
     """Import the command modules ``argv`` needs (all of them for help, completion, or None)."""
-    words = [a for a in argv or [] if not a.startswith("-")]
-    wanted = COMMAND_MODULES.get(words[0]) if words else None
+    wanted = COMMAND_MODULES.get(_command(argv or []) or "")
     for name in wanted or [m for mods in COMMAND_MODULES.values() for m in mods]:
         importlib.import_module(f"tactcal.commands.{name}")
 
 
 def main() -> None:
-    for var in BLAS_THREAD_VARS:
-        os.environ.setdefault(var, "1")
+    if _command(sys.argv[1:]) in LOOP_COMMANDS:
+        for var in BLAS_THREAD_VARS:
+            os.environ.setdefault(var, "1")
     _register(sys.argv[1:])
     stopped = None
     try:

@@ -38,6 +38,35 @@ def test_import_leaves_the_process_alone() -> None:
     assert got == "[None, None]"
 
 
+def test_importing_the_library_and_its_run_api_leaves_the_environment_alone() -> None:
+    got = _python("""
+        import os
+        before = dict(os.environ)
+        import tactcal, tactcal.run
+        print(dict(os.environ) == before)
+    """)
+    assert got == "True"
+
+
+@pytest.mark.parametrize("argv,threads", [
+    (["calibrate", "--help"], "1"), (["sim", "krc", "--help"], "1"),
+    (["export-urdf", "--help"], None), (["--version"], None),
+])
+def test_one_blas_thread_only_for_the_commands_that_run_loops(argv, threads) -> None:
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    got = _python(f"""
+        import os, sys
+        sys.argv = ["tactcal", *{argv!r}]
+        from tactcal.cli import main
+        try:
+            main()
+        except SystemExit as exc:
+            assert not exc.code, exc.code
+        print(repr(os.environ.get("OPENBLAS_NUM_THREADS")))
+    """, env)
+    assert got.splitlines()[-1] == repr(threads)
+
+
 def test_export_urdf_loads_no_compiler(tmp_path: Path) -> None:
     _frame().save(tmp_path / "t.yaml")
     got = _python(f"""
