@@ -207,9 +207,10 @@ class ReplaySensor:
         frame = feed.first[1]
         if frame is not None:
             self.rows, self.cols = frame.raw.shape
+        elif ctx.sensor_profile is not None:
+            self.rows, self.cols = ctx.sensor_profile.rows, ctx.sensor_profile.cols
         else:
-            self.rows = getattr(ctx.sensor_profile, "rows", 16)
-            self.cols = getattr(ctx.sensor_profile, "cols", 16)
+            self.rows = self.cols = 16
         self._closed = False
 
     def open(self) -> None:

@@ -8,7 +8,7 @@ give the line's direction: the principal axis of the second central moments,
 edge by up to the sagitta of the arc on the pad (6 mm for a 12 cm radius over
 80 mm), so the offset is not the centroid's: in line coordinates (``a`` along
 the axis, ``b`` across it) a weighted fit ``b = b0 + b1 a + b2 a^2`` over the
-taxels within ``fit_half_length`` of the pad's centre puts the edge at
+taxels within ``fit_half_length_m`` of the pad's centre puts the edge at
 ``(a, b) = (0, b0)``, crossing under the pad's centre at the angle
 ``theta + atan(b1)``. That point, on the pad's surface, is the traced point.
 
