@@ -29,7 +29,7 @@ from tactcal.registry import DeviceContext
 from tactcal.tactile import FeatureExtractor, taxel_to_metres
 
 sys.path.insert(0, str(Path(__file__).parent))
-from public_module import LAYOUTS, LUT, PublicModule, nibble  # noqa: E402
+from public_module import LAYOUTS, LUT, PublicModule, nibble
 
 _register()
 # a generous stale limit: the module shares this test process's interpreter

@@ -28,7 +28,7 @@ GOAL_MULTIPLE = 25.0
 err = Console(stderr=True, highlight=False)
 
 
-def make_stream(profile, n_frames: int, seed: int = 0) -> tuple[bytes, np.ndarray, np.ndarray]:  # noqa: E501
+def make_stream(profile, n_frames: int, seed: int = 0) -> tuple[bytes, np.ndarray, np.ndarray]:
     """Bytes of ``n_frames`` data frames at 1.9 kHz, the images they carry, the unloaded image."""
     from tactcal.drivers.agni import protocol as P
     from tactcal.drivers.agni.emulator import StillPattern
