@@ -36,3 +36,22 @@ def test_commands_open_devices_through_the_registry_only():
             if re.search(r"\b(robot|sensor)_from_url\b|\b(robot|sensor)\._[a-z]", line):
                 bad.append(f"{path.name}:{n}: {line.strip()}")
     assert not bad, bad
+
+
+def test_the_emulated_sensor_reads_the_world_at_frame_instants_under_its_lock():
+    from tactcal.drivers.agni.emulator import (
+        EmulatedSensor,
+        SharedSource,
+        StillPattern,
+        TimedSource,
+    )
+
+    world = SimWorld(RP, SP, seed=0)
+    assert isinstance(world, TimedSource) and isinstance(world, SharedSource)
+    emu = EmulatedSensor(world, profile=SP)
+    try:
+        assert emu._read_at is not None and emu._lock is world.lock
+    finally:
+        emu.stop()
+    still = StillPattern(SP)
+    assert not isinstance(still, TimedSource) and not isinstance(still, SharedSource)

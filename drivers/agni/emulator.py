@@ -9,11 +9,11 @@ clock, and encodes each taxel image exactly as the module does (channel
 nibble + 12-bit value, words in scan order through the inverse of the
 profile's taxel map). It sends only what hardware would send.
 
-Image sources: anything with ``taxel_raw() -> uint16 (rows, cols)`` (and an
-optional ``lock`` held around the call), such as the simulated world, or
-:class:`StillPattern`. A source with ``taxel_raw_at(wall_time)`` (the
-simulated world, stepped in real time by the emulated KRC) is sampled at
-each frame's own instant, the one its timestamp names.
+Image sources (:class:`ImageSource`): anything with ``taxel_raw() -> uint16 (rows, cols)``
+(and, declared by :class:`SharedSource`, a ``lock`` held around the call), such as the
+simulated world, or :class:`StillPattern`. A :class:`TimedSource`, with
+``taxel_raw_at(wall_time)`` (the simulated world, stepped in real time by the emulated KRC), is
+sampled at each frame's own instant, the one its timestamp names.
 
 Faults, scheduled by frame index (:class:`FaultPlan`) or injected on demand
 (:meth:`EmulatedSensor.inject`):
@@ -31,7 +31,9 @@ import select
 import threading
 import time
 import tty
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -123,10 +125,32 @@ def parse_fault(text: str) -> tuple[int, str, float | None]:
     return frame_index, kind, val
 
 
+@runtime_checkable
+class ImageSource(Protocol):
+    """What the emulator sends: the taxel readings now, uint16 (rows, cols)."""
+
+    def taxel_raw(self) -> np.ndarray: ...
+
+
+@runtime_checkable
+class SharedSource(Protocol):
+    """A source other threads step too (the simulated world): its lock is held around a read."""
+
+    lock: AbstractContextManager
+
+
+@runtime_checkable
+class TimedSource(Protocol):
+    """A source stepped in real time, read at each frame's own sample instant."""
+
+    def taxel_raw_at(self, wall_time: float) -> np.ndarray: ...
+
+
 class EmulatedSensor:
     """The device side of the line, on its own thread."""
 
-    def __init__(self, source, period_s: float = 0.004, faults: FaultPlan | None = None, *,
+    def __init__(self, source: ImageSource | np.ndarray, period_s: float = 0.004,
+                 faults: FaultPlan | None = None, *,
                  profile: SensorProfile | None = None, type_id: int | None = None,
                  device_id: int = DEFAULT_DEVICE_ID, serial_number: str = "EMU-TM16-0001",
                  max_rate_hz: float = MAX_RATE_HZ, data_length: int = DATA_LENGTH,
@@ -141,7 +165,8 @@ class EmulatedSensor:
             image = source.astype(np.uint16)
             source = type("_Still", (), {"taxel_raw": staticmethod(lambda: image)})()
         self.source = source
-        self._lock = getattr(source, "lock", None)
+        self._lock = source.lock if isinstance(source, SharedSource) else None
+        self._read_at = source.taxel_raw_at if isinstance(source, TimedSource) else None
         self.min_period_s = 1.0 / max_rate_hz
         # like a device FIFO: how far the emulator catches up after the host machine stalled
         # it, and how much the host may leave unread, before frames are lost
@@ -355,7 +380,7 @@ class EmulatedSensor:
     def _sample(self, t_sample: float) -> np.ndarray:
         """The image at the frame's sample instant (the one its timestamp names): a source
         stepped in real time (the simulated world) renders itself for that instant."""
-        at = getattr(self.source, "taxel_raw_at", None)
+        at = self._read_at
         if self._lock is not None:
             with self._lock:
                 return np.asarray(at(t_sample) if at else self.source.taxel_raw())
