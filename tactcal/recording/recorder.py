@@ -1,6 +1,6 @@
 """What a run hands to its recorder, once per tick and at every event.
 
-The concrete recorder (MCAP, :mod:`tactcal.session`) writes off the control
+The concrete recorder (MCAP, :mod:`tactcal.recording.writer`) writes off the control
 tick; the calls here only enqueue. :class:`NullRecorder` is for tests and
 benchmarks. Offline re-estimation rebuilds the exact tick sequence from
 ``tick`` records: each names the tactile frame that tick used. The states the
@@ -60,7 +60,8 @@ class Recorder(Protocol):
         ...
 
     def tool_frame(self, frame: ToolFrame) -> None:
-        """The calibrated frame, once, at the end of a run that produced one."""
+        """The tool frame: a calibration's, once, at the end of a run that produced one (a run
+        that uses a frame, verify or track-edge, gives it to the recorder when it opens)."""
         ...
 
     def close(self) -> None:
