@@ -239,7 +239,7 @@ class TickLoop:
             self._answer(state, frame, q, name)
             if self.ticks % 25 == 0:
                 self.out.progress(prim.progress(k))
-        summary = self._summary(prim, self.observer.end())
+        summary = {**self._summary(prim, self.observer.end()), **prim.report()}
         summary["duration_s"] = self._t_last - t_start
         self.phases.append(summary)
         self.out.phase_done(name, summary)

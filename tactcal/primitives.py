@@ -7,6 +7,7 @@ done. It never touches a device: the procedure does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,10 @@ class Primitive:
 
     def progress(self, k: Tick) -> float:
         return min(1.0, k.t / self.max_s)
+
+    def report(self) -> dict:
+        """What the primitive did, for the phase's summary (recorded, reported)."""
+        return {}
 
 
 class TeachIn(Primitive):
@@ -124,14 +129,21 @@ class EP1(Primitive):
 
 
 class EP2(Primitive):
-    """The paper's square: slide the contact through the goal taxels in turn."""
+    """The paper's square: slide the contact through the goal taxels in turn.
+
+    With ``enough`` (asked each time a goal is reached, from ``min_goals`` on), the square ends
+    at the first goal after which the data pin what EP2 is there to pin.
+    """
 
     name = Phase.EP2
 
-    def __init__(self, p: EP2Params, sensor: SensorProfile) -> None:
+    def __init__(self, p: EP2Params, sensor: SensorProfile,
+                 enough: Callable[[], bool] | None = None, min_goals: int = 1) -> None:
         self.p = p
         self.goals = [taxel_to_metres(sensor, col, row) for col, row in p.corners_taxel]
         self.i = 0
+        self.enough, self.min_goals = enough, min_goals
+        self.ended_early = False
         path = sum(np.linalg.norm(b - a) for a, b in zip(self.goals, self.goals[1:], strict=False))
         self.max_s = (path + 0.06) / p.speed_m_s + 5.0 * len(self.goals)
 
@@ -145,51 +157,83 @@ class EP2(Primitive):
             if goal is not None:
                 return goal
             self.i += 1
+            if (self.enough is not None and self.min_goals <= self.i < len(self.goals)
+                    and self.enough()):
+                self.ended_early = True
+                return None
         return None
 
     def progress(self, k: Tick) -> float:
         return self.i / len(self.goals)
 
+    def report(self) -> dict:
+        return {"goals_reached": self.i, "ended_early": self.ended_early} if self.enough else {}
+
 
 class EP3(Primitive):
-    """Roll the flange about its own x, y, z axes in turn, sinusoidal angular velocity.
+    """Roll the flange about its own x, y, z axes, one sinusoidal cycle of angular velocity at
+    a time (each cycle brings the flange back to where it began).
+
+    The paper rolls each axis for all its cycles in turn (x x y y z z). With ``interleave`` the
+    cycles go in passes over the axes (x y z x y z), so that after the first pass every
+    direction of the translation has been seen and ``enough`` (asked after each later cycle)
+    can end the rolls as soon as the data pin it.
 
     The contact is held where it was (tangential feedback) and the rotation
     pivots about the estimated contact point. Each axis ramps its amplitude
-    up over the first period, and the roll is scaled down while the force
+    up over its first period, and the roll is scaled down while the force
     strays, so an early, poor translation estimate cannot push the pad off
     the tip (the paper: "we manually limit the rolling scale").
     """
 
     name = Phase.EP3
 
-    def __init__(self, p: EP3Params, f_des: float) -> None:
+    def __init__(self, p: EP3Params, f_des: float,
+                 enough: Callable[[], bool] | None = None) -> None:
         self.p = p
         self.f_des = f_des
-        self.per_axis = p.cycles_per_axis * p.period_s
-        self.max_s = self.per_axis * len(p.axes) + 2.0
+        n = p.cycles_per_axis
+        self.schedule = (list(p.axes) * n if p.interleave
+                         else [a for a in p.axes for _ in range(n)])
+        self.max_s = len(self.schedule) * p.period_s + 2.0
         self._hold: np.ndarray | None = None
         self._scale = 1.0
+        self.enough = enough
+        self._j = 0  # the cycle running
+        self._cycle_t0 = 0.0
+        self._axis_t0 = 0.0  # when the current axis began (its amplitude ramps from there)
+        self.ended_early = False
 
     def step(self, k: Tick) -> ServoGoal | None:
         c = k.contact
         if self._hold is None and c.found:
             self._hold = c.xy
-        i = int(k.t // self.per_axis)
-        if i >= len(self.p.axes):
-            return None
-        tau = k.t - i * self.per_axis
+        if k.t - self._cycle_t0 >= self.p.period_s:  # a cycle ended: the flange is back
+            self._j += 1
+            self._cycle_t0 += self.p.period_s
+            if self._j >= len(self.schedule):
+                return None
+            if (self.enough is not None and self._j >= len(self.p.axes) and self.enough()):
+                self.ended_early = True
+                return None
+            if self.schedule[self._j] != self.schedule[self._j - 1]:
+                self._axis_t0 = self._cycle_t0
+        tau = k.t - self._axis_t0
         env = min(1.0, 0.25 + 0.75 * tau / self.p.period_s)
         ferr = abs(self.f_des - (c.force_n if c.found else 0.0)) / self.f_des
         target = float(np.clip(1.5 - ferr * 1.5, 0.1, 1.0))  # full roll within 1/3 of f_des
         self._scale += (target - self._scale) * min(1.0, k.dt / 0.1)
         w = np.zeros(3)
-        w["xyz".index(self.p.axes[i])] = (self.p.amplitude_rad_s * env * self._scale
-                                          * np.sin(2 * np.pi * tau / self.p.period_s))
+        w["xyz".index(self.schedule[self._j])] = (self.p.amplitude_rad_s * env * self._scale
+                                                  * np.sin(2 * np.pi * tau / self.p.period_s))
         return ServoGoal(w_e=w, c_goal=self._hold, k_c=self.p.k_contact, pivot=True)
 
     def progress(self, k: Tick) -> float:
-        return min(1.0, k.t / (self.per_axis * len(self.p.axes)))
+        done = (self._j + (k.t - self._cycle_t0) / self.p.period_s) / len(self.schedule)
+        return min(1.0, done)
+
+    def report(self) -> dict:
+        return {"cycles": self._j, "ended_early": self.ended_early} if self.enough else {}
 
 
 class Retreat(Primitive):

@@ -72,7 +72,7 @@ class Calibration(TickLoop):
                  velocity_noise_m_s: float = 0.0, noise_seed: int = 0,
                  arm: ArmModel | None = None) -> None:
         self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
-                                        velocity_noise_m_s, noise_seed)
+                                        velocity_noise_m_s, noise_seed, procedure.explore)
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self.est,
                          recorder=recorder, reporter=reporter, arm=arm)
 
@@ -116,24 +116,52 @@ class Calibration(TickLoop):
         self._run(Hold(pp.servo.settle_s))
         self._run(EP1(pp.ep1, self.sp))
         self._goto(np.zeros(2))
-        self._run(EP3(pp.ep3, pp.servo.f_des_n))
-        self._run(EP2(pp.ep2, self.sp))
+        self._run(EP3(pp.ep3, pp.servo.f_des_n, self._translation_known if self._explore else None))
+        if self._explore and not self._translation_known():
+            self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
+                       f"to {pp.explore.target_std_translation_m * 1000:.3f} mm; raise "
+                       "ep3.cycles_per_axis or ep3.amplitude_rad_s")
+        self._run_ep2()
         half = self.sp.size_m[0] / 2.0 - pp.ep1.border_m - pp.ep1.start_offset_m
         for _ in range(1, pp.estimators.max_rounds):
+            if self._explore and self._rotation_known():
+                break  # the slides so far pin the rotation: another round adds nothing needed
             before = self.est.R_es.copy()
             self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
             self._run(EP1(pp.ep1, self.sp))
-            self._run(EP2(pp.ep2, self.sp))
+            self._run_ep2()
             change = rotation_angle(before, self.est.R_es)
             self.phases.append({"phase": "round", "rotation_change_rad": change})
-            if change < pp.estimators.settle_rad:
+            if not self._explore and change < pp.estimators.settle_rad:
                 break
         else:
-            if pp.estimators.max_rounds > 1:
+            if pp.estimators.max_rounds > 1 and not self._explore:
                 self._warn("the rotation estimate had not settled after "
                            f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
+        if self._explore and not self._rotation_known():
+            self._warn(f"after {pp.estimators.max_rounds} rounds the slides still do not pin the "
+                       f"rotation to {np.degrees(pp.explore.target_std_rotation_rad):.3f} deg; "
+                       "raise estimators.max_rounds")
         self._run(Retreat())
         self._set_mode(ControlMode.MONITOR)
+
+    # ------------------------------------------------------------------ when to stop exploring
+
+    @property
+    def _explore(self) -> bool:
+        return self.pp.explore.enabled
+
+    def _run_ep2(self) -> None:
+        self._run(EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
+                      self.pp.explore.ep2_min_goals))
+
+    def _translation_known(self) -> bool:
+        """The contacts so far pin the translation to the explore target."""
+        std = self.est.information.translation_std()
+        return std <= self.pp.explore.target_std_translation_m
+
+    def _rotation_known(self) -> bool:
+        return self.est.information.rotation_std() <= self.pp.explore.target_std_rotation_rad
 
     # ------------------------------------------------------------------ the result
 

@@ -250,8 +250,10 @@ class EP3Params(_Strict):
     amplitude_rad_s: float = Field(0.15, gt=0.0, le=0.5)
     # a short period makes the sinusoid's angular acceleration (amplitude x 2 pi / period) jerk
     period_s: float = Field(5.0, ge=1.0, le=60.0)
-    cycles_per_axis: int = Field(2, ge=1, le=20)
+    cycles_per_axis: int = Field(2, ge=1, le=20, description="at most, with explore.enabled")
     axes: list[Literal["x", "y", "z"]] = Field(default=["x", "y", "z"], min_length=1)
+    interleave: bool = Field(False, description="cycles in passes over the axes (x y z x y z); "
+                             "false: the paper's x x y y z z")
     k_contact: float = Field(6.0, ge=0.0, le=MAX_CONTACT_GAIN)
 
 
@@ -291,6 +293,22 @@ class EstimatorParams(_Strict):
         2e-4, gt=0.0, description="warn if the data pin some translation direction worse")
     max_excitation_std_rad: float = Field(
         1e-3, gt=0.0, description="warn if the data pin some rotation direction worse")
+
+
+class ExploreParams(_Strict):
+    """When a primitive has seen enough: the noise part of the frame's 1-sigma each primitive
+    aims for in its own directions (:mod:`tactcal.estimators.information`). Off: the paper's
+    fixed sequence (every EP3 cycle, the whole EP2 square, rounds until the rotation settles)."""
+
+    enabled: bool = True
+    target_std_translation_m: float = Field(3e-4, gt=0.0, le=0.01, description="EP3 ends "
+                                            "once the data pin the translation")
+    target_std_rotation_rad: float = Field(1.75e-3, gt=0.0, le=0.1, description="EP2 ends once "
+                                           "the data pin the rotation")
+    # successive contact samples share their error (a centroid bias lasts while the contact
+    # stays on a taxel): one sample per this time counts as independent
+    correlation_s: float = Field(0.5, gt=0.0, le=10.0)
+    ep2_min_goals: int = Field(3, ge=1, description="EP2 reaches at least this many corners")
 
 
 class VerifyParams(_Strict):
@@ -384,10 +402,23 @@ class ProcedureProfile(_Strict):
     ep2: EP2Params = EP2Params()
     ep3: EP3Params = EP3Params()
     estimators: EstimatorParams = EstimatorParams()
+    explore: ExploreParams = ExploreParams()
     verify: VerifyParams = VerifyParams()
     edge: EdgeParams = EdgeParams()
     object: ObjectParams = ObjectParams()
     quality: QualityParams = QualityParams()
+
+    @model_validator(mode="after")
+    def _explore_within_quality(self) -> ProcedureProfile:
+        # exploring to a looser noise target than the gate's leaves a frame the gate refuses
+        e, q = self.explore, self.quality
+        if e.target_std_translation_m > q.max_std_translation_m:
+            raise ValueError(f"explore.target_std_translation_m: {e.target_std_translation_m:g} m "
+                             f"is above quality.max_std_translation_m {q.max_std_translation_m:g}")
+        if e.target_std_rotation_rad > q.max_std_rotation_rad:
+            raise ValueError(f"explore.target_std_rotation_rad: {e.target_std_rotation_rad:g} rad "
+                             f"is above quality.max_std_rotation_rad {q.max_std_rotation_rad:g}")
+        return self
 
 
 # --------------------------------------------------------------------------- loading

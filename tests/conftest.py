@@ -32,14 +32,15 @@ def profiles():
     return load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")
 
 
-def simulate(seed: int, noise: str = "realistic", robot: str = "lwr4plus"):
+def simulate(seed: int, noise: str = "realistic", robot: str = "lwr4plus",
+             procedure: str = "default"):
     """Run a whole calibration on the in-process simulation; returns (result, world)."""
     from tactcal.drivers.sim import robot_from_url, sensor_from_url
     from tactcal.procedure import Calibration
     from tactcal.registry import DeviceContext
     from tactcal.sim.world import SimWorld
 
-    rp, sp, pp = load_robot(robot), load_sensor("myrmex16"), load_procedure("default")
+    rp, sp, pp = load_robot(robot), load_sensor("myrmex16"), load_procedure(procedure)
     world = SimWorld(rp, sp, seed=seed, noise=noise)
     ctx = DeviceContext(rp, sp, world)
     cal = Calibration(robot_from_url("sim://", ctx), sensor_from_url("sim://", ctx), rp, sp, pp,

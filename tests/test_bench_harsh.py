@@ -62,6 +62,16 @@ def test_bench_accuracy_harsh_prints_error_sigma_mahalanobis_and_the_draws(tmp_p
     # the verdict and the coverage (the exit code says whether the goals are met)
     assert trial["verdict"] in ("frame", "warned", "refused", "stopped")
     assert "coverage:" in r.stderr and "harsh goals" in r.stderr
+    # the robot's time, in total and per phase, beside the error
+    assert "robot time per seed and phase" in r.stderr and "robot time (teach-in" in r.stderr
+    times = trial["phase_times_s"]
+    assert set(times) >= {"teach_in", "ep1", "ep3", "ep2", "retreat"}
+    assert sum(times.values()) >= trial["robot_time_s"] - 1e-6  # teach-in to retreat
+
+
+def test_bench_accuracy_refuses_an_unknown_procedure_in_one_line(tmp_path):
+    r = tactcal("bench", "accuracy", "--procedure", "nosuch", "--trials", "1", cwd=tmp_path)
+    assert r.returncode == 2 and "nosuch" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_bench_accuracy_refuses_an_unknown_noise(tmp_path):

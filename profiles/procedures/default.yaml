@@ -1,4 +1,6 @@
-# The calibration procedure: the paper's primitives and estimators, with their gains.
+# The calibration procedure: the paper's primitives and estimators, with their gains, and
+# exploration that ends when the data pin the frame (explore:). paper.yaml: the paper's
+# fixed sequence.
 name: default
 servo:
   f_des_n: 1.0             # contact force held along the normal estimate
@@ -16,15 +18,16 @@ ep1:
   max_travel_m: 0.06
   start_offset_m: 0.004    # later rounds start EP1 this far inside border_m (+x)
 ep2:
-  speed_m_s: 0.02
+  speed_m_s: 0.03          # the paper's 0.02 adds 4 s for nothing the batch needs
   corners_taxel: [[7.5, 7.5], [3, 3], [3, 12.5], [12.5, 12.5], [12.5, 3], [3, 3]]
   reach_m: 0.0015
   k_contact: 4.0
 ep3:
-  amplitude_rad_s: 0.15
-  period_s: 5.0
-  cycles_per_axis: 2
+  amplitude_rad_s: 0.22    # peak; the swing is amplitude x period / 2 pi = 0.14 rad (8 deg)
+  period_s: 4.0            # peak angular acceleration 2 pi amplitude / period = 0.35 rad/s^2
+  cycles_per_axis: 3       # at most: explore ends the rolls once they pin the translation
   axes: [x, y, z]
+  interleave: true         # passes x y z x y z: every direction seen after the first
   k_contact: 6.0
 estimators:
   gamma_n: 2.0
@@ -35,10 +38,16 @@ estimators:
   median_window: 15
   derivative_window: 25
   velocity_window: 10
-  max_rounds: 3
-  settle_rad: 0.002
+  max_rounds: 3            # with explore: a further round only while the rotation is not pinned
+  settle_rad: 0.002        # without explore: the rotation change that ends the rounds
   max_excitation_std_m: 2.0e-4     # warn when the data pin a translation direction worse
   max_excitation_std_rad: 1.0e-3   # ... or a rotation direction
+explore:                   # when a primitive has seen enough (tactcal/estimators/information.py)
+  enabled: true
+  target_std_translation_m: 3.0e-4  # the noise part of the 1-sigma; EP3 rolls until it is met
+  target_std_rotation_rad: 1.75e-3  # 0.1 deg; EP2 (and further rounds) until it is met
+  correlation_s: 0.5       # one contact sample per this time counts as independent
+  ep2_min_goals: 5         # EP2 reaches at least this many goals of its square (of 6)
 verify:                    # tactcal verify (docs/verify.md)
   pivot_angle_rad: 0.2     # each pivot turns the tool by +- this about the contact point
   pivot_quarter_s: 1.0     # 0 -> +a, +a -> 0, 0 -> -a, -a -> 0: each at least this long

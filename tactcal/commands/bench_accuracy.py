@@ -31,6 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import typer
+from rich import box
 from rich.table import Table
 
 from tactcal.cli import bench_app
@@ -42,14 +43,27 @@ TABLE_I = {"normal_dev": [0.0002, 0.0027, 0.004], "normal_std": [0.0256, 0.0228,
            "translation_dev_mm": [-0.9, 0.6, 0.2], "translation_std_mm": [1.5, 1.2, 1.4]}
 
 
-def one_trial(args: tuple[int, str, str]) -> dict:
+PHASE_COLUMNS = ("teach_in", "settle", "ep1", "goto", "ep3", "ep2", "retreat")
+PHASE_HEADS = ("teach", "settle", "ep1", "goto", "ep3", "ep2", "retreat")
+
+
+def phase_times(phases: list[dict]) -> dict[str, float]:
+    """Seconds per phase, summed over its runs (the rounds run EP1, EP2 and goto again)."""
+    out = dict.fromkeys(PHASE_COLUMNS, 0.0)
+    for p in phases:
+        if "duration_s" in p:
+            out[p["phase"]] = out.get(p["phase"], 0.0) + float(p["duration_s"])
+    return out
+
+
+def one_trial(args: tuple[int, str, str, str]) -> dict:
     """One simulated calibration; returns errors and the online estimators' statistics."""
     from tactcal import run
     from tactcal.errors import RefusedFrame, SafetyStop
     from tactcal.frames import rotation_angle
 
-    seed, noise, profile = args
-    setup = run.load_setup(profile, "myrmex16", "default")
+    seed, noise, profile, procedure = args
+    setup = run.load_setup(profile, "myrmex16", procedure)
     run.simulate(setup, seed, noise)
     verdict, why = "frame", ""
     harsh = noise.startswith("harsh")
@@ -72,6 +86,8 @@ def one_trial(args: tuple[int, str, str]) -> dict:
         base["world"] = world
     if res is None:
         return {**base, "warnings": [], **NO_FRAME}
+    base["phase_times_s"] = phase_times(res.phases)
+    base["rounds"] = 1 + sum(1 for p in res.phases if p.get("phase") == "round")
     if verdict == "frame" and res.warnings:
         base["verdict"], base["why"] = "warned", res.warnings[0]
     truth = setup.world.e_T_s
@@ -260,8 +276,10 @@ def print_harsh(trials: list[dict], noise: str = "harsh") -> None:
         within = [r for r in ok if r["mahalanobis_translation"] <= CHI3_99
                   and r["mahalanobis_rotation"] <= CHI3_99]
         d = np.array([max(r["mahalanobis_translation"], r["mahalanobis_rotation"]) for r in ok])
-        err.print(f"frames: {len(ok)}/{len(trials)}; worst {max(r['translation_mm'] for r in ok):.3f}"
-                  f" mm, {max(r['rotation_deg'] for r in ok):.4f} deg; error within "
+        kept = [r for r in ok if r["verdict"] in ("frame", "warned")] or ok
+        err.print(f"frames: {len(ok)}/{len(trials)}; worst of those written (warned "
+                  f"included) {max(r['translation_mm'] for r in kept):.3f}"
+                  f" mm, {max(r['rotation_deg'] for r in kept):.4f} deg; error within "
                   f"{CHI3_99:.2f} sigma (99 % of a 3-D chi, translation and rotation): "
                   f"{len(within)}/{len(ok)}; Mahalanobis (worse block) median {np.median(d):.1f}, "
                   f"max {d.max():.1f}; warned {sum(1 for r in ok if r['warnings'])}/{len(ok)}")
@@ -269,8 +287,31 @@ def print_harsh(trials: list[dict], noise: str = "harsh") -> None:
         err.print(summary(trials))
 
 
-def run_trials(trials: int, noise: str, profile: str, jobs: int) -> list[dict]:
-    args = [(seed, noise, profile) for seed in range(trials)]
+def print_robot_times(rows: list[dict], title: str) -> None:
+    """Per seed the robot's time in each phase beside the error, and the median of each."""
+    t = Table(title=f"robot time per seed and phase (s), {title}", box=box.SIMPLE_HEAD,
+              pad_edge=False)
+    for c in ("seed", "total", *PHASE_HEADS, "rounds", "mm", "deg"):
+        t.add_column(c, justify="right")
+    timed = [r for r in rows if not r["failed"] and "phase_times_s" in r]
+    for r in timed:
+        t.add_row(str(r["seed"]), f"{r['robot_time_s']:.1f}",
+                  *[f"{r['phase_times_s'].get(c, 0.0):.1f}" for c in PHASE_COLUMNS],
+                  str(r["rounds"]), f"{r['translation_mm']:.3f}", f"{r['rotation_deg']:.3f}")
+    if timed:
+        t.add_row("median", f"{np.median([r['robot_time_s'] for r in timed]):.1f}",
+                  *[f"{np.median([r['phase_times_s'].get(c, 0.0) for r in timed]):.1f}"
+                    for c in PHASE_COLUMNS], "", "", "")
+    err.print(t)
+    if timed:
+        times = np.array([r["robot_time_s"] for r in timed])
+        err.print(f"robot time (teach-in to retreat): median {np.median(times):.1f} s, max "
+                  f"{times.max():.1f} s over {len(timed)} runs")
+
+
+def run_trials(trials: int, noise: str, profile: str, jobs: int,
+               procedure: str = "default") -> list[dict]:
+    args = [(seed, noise, profile, procedure) for seed in range(trials)]
     if jobs <= 1:
         return [one_trial(a) for a in args]
     with ProcessPoolExecutor(max_workers=jobs) as pool:
@@ -284,12 +325,15 @@ def bench_accuracy(
                                  help="Robot profile."),
     jobs: int = typer.Option(2, "--jobs", min=1, help="Parallel processes."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    procedure: str = typer.Option("default", "--procedure", help="Procedure profile (paper: "
+                                  "the paper's fixed sequence)."),
     sim_noise: str = typer.Option("realistic", "--sim-noise", help="realistic (and the paper's "
                                   "noise beside Table I) or harsh (error against the reported "
                                   "covariance, and what was drawn); harsh:slip,tip,... keeps "
                                   "only those effects (see --sim-noise of calibrate)."),
 ) -> None:
-    """Accuracy over many simulated seeds, with the paper's Table I beside ours."""
+    """Accuracy and robot time over many simulated seeds, with the paper's Table I beside ours."""
+    from tactcal import run
     if sim_noise != "realistic":
         from tactcal.commands.common import check_noise
         from tactcal.errors import InputError
@@ -298,8 +342,10 @@ def bench_accuracy(
         if not sim_noise.startswith("harsh"):
             raise InputError(f"--sim-noise: '{sim_noise}': bench accuracy runs realistic or "
                              "harsh (harsh:EFFECT,...)")
-        harsh = run_trials(trials, sim_noise, profile, jobs)
+        run.load_setup(profile, "myrmex16", procedure)  # a bad profile: one line, not N trials
+        harsh = run_trials(trials, sim_noise, profile, jobs, procedure)
         print_harsh(harsh, sim_noise)
+        print_robot_times(harsh, f"{sim_noise} world")
         passed = harsh_passed(harsh)
         err.print("harsh goals (coverage >= 95 %, every slip >= 0.2 mm warned or refused, "
                   f"frames written without a warning within the goal): "
@@ -309,9 +355,11 @@ def bench_accuracy(
                         "summary": summarize([r for r in harsh if not r["failed"]]),
                         "passed": passed})
         raise typer.Exit(0 if passed else 1)
-    real = run_trials(trials, "realistic", profile, jobs)
+    run.load_setup(profile, "myrmex16", procedure)
+    real = run_trials(trials, "realistic", profile, jobs, procedure)
     passed = realistic_table(real, trials)
-    paper = run_trials(trials, "paper", profile, jobs)
+    print_robot_times(real, f"realistic noise, procedure '{procedure}'")
+    paper = run_trials(trials, "paper", profile, jobs, procedure)
     pk = [r for r in paper if not r["failed"] and "normal_std" in r and "translation_std_mm" in r]
     ours = {k: np.mean([r[k] for r in pk], axis=0).tolist() if pk else [float("nan")] * 3
             for k in TABLE_I}

@@ -26,6 +26,7 @@ import numpy as np
 from tactcal.estimators.angle import estimate_alpha, principal_axis
 from tactcal.estimators.batch import BatchResult, refine
 from tactcal.estimators.consistency import GraspChange, grasp_change
+from tactcal.estimators.information import InformationMonitor
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.normal import NormalEstimator
 from tactcal.estimators.signals import contact_velocity, flange_velocity
@@ -34,6 +35,7 @@ from tactcal.frames import Rz, frame_from_normal, rotation_angle
 from tactcal.phases import Phase
 from tactcal.profile import (
     EstimatorParams,
+    ExploreParams,
     ObjectParams,
     QualityParams,
     SensorProfile,
@@ -47,6 +49,7 @@ CONTACT_PHASES = tuple(p.value for p in (Phase.SETTLE, Phase.EP1, Phase.EP2, Pha
 # thousands of samples is known to a few per cent; a clean run sits at or below the
 # prediction (its centroid bias is a 1-sigma figure)
 RESIDUAL_WARN_RATIO = 1.5
+EDGE_MARGIN_M = 0.006  # blobs cut by the pad's edge bias their centroids: the batch skips them
 
 
 def frame_too_uncertain(cov: np.ndarray, quality: QualityParams) -> str | None:
@@ -104,10 +107,17 @@ class Trace:
 
 class CalibrationEstimator:
     def __init__(self, sensor: SensorProfile, params: EstimatorParams, teach: TeachInParams,
-                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0) -> None:
+                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0,
+                 explore: ExploreParams | None = None) -> None:
         self.sensor = sensor
         self.p = params
         self.teach = teach
+        # what the contacts so far pin: the procedure's stop rules read it
+        self.information = InformationMonitor((explore or ExploreParams()).correlation_s,
+                                              sensor.pitch_m)
+        self._info_t: float | None = None
+        self._info_c = np.zeros(2)
+        self._info_half = np.array(sensor.size_m) / 2.0 - EDGE_MARGIN_M
         self._vel_noise = velocity_noise_m_s
         self._rng = np.random.default_rng([noise_seed, 7])
         cap = 1 << 16
@@ -173,8 +183,24 @@ class CalibrationEstimator:
             self._c[k] = (contact.x, contact.y, -self.sensor.compliance_m_per_n * contact.force_n)
         self._phase[k] = self.phase
         self.n = k + 1
+        if ok and k % self.p.update_every == 0:
+            self._add_information(t, g_T_e[:3, :3], self._c[k])
         if self.phase in ("ep1", "ep2", "ep3") and (k - self._phase_start) % self.p.update_every == 0:
             self._online_update()
+
+    def _add_information(self, t: float, R_e: np.ndarray, c: np.ndarray) -> None:
+        """A contact the batch will use adds to the running information (every
+        ``update_every``-th tick: the information of its neighbours is nearly the same)."""
+        if (self.R_es is None or self.phase not in CONTACT_PHASES
+                or np.any(np.abs(c[:2]) > self._info_half)):
+            return
+        first = self._info_t is None
+        spacing_s = 0.0 if first else t - self._info_t
+        spacing_m = 0.0 if first else float(np.hypot(*(c[:2] - self._info_c)))
+        self._info_t, self._info_c = t, c[:2].copy()
+        sp = self.sensor
+        sigma = float(np.sqrt(2.0 * sp.centroid_bias_m**2 + (sp.compliance_rel_error * c[2]) ** 2))
+        self.information.add(R_e, c, self.R_es, sigma, spacing_s, spacing_m)
 
     def _online_update(self) -> None:
         m = self.n - 1 - self._lag
@@ -271,7 +297,7 @@ class CalibrationEstimator:
     def _contact_mask(self) -> np.ndarray:
         n = self.n
         use = self._ok[:n] & np.isin(self._phase[:n], CONTACT_PHASES)
-        half = np.array(self.sensor.size_m) / 2.0 - 0.006  # blobs cut by the edge bias centroids
+        half = np.array(self.sensor.size_m) / 2.0 - EDGE_MARGIN_M
         use &= np.all(np.abs(self._c[:n, :2]) <= half, axis=1)
         if len(self._exclude_xy):  # blobs over a dead or hot taxel: their centroids are pulled
             d = np.linalg.norm(self._c[:n, None, :2] - self._exclude_xy[None], axis=2)

@@ -1,0 +1,65 @@
+# The paper's fixed sequence, for comparison with the default (which stops exploring when
+# the data pin the frame): EP3 rolls every axis for all its cycles in turn (x x y y z z),
+# EP2 slides the whole square, and rounds of EP1 + EP2 run until the online rotation settles.
+# tactcal calibrate --sim --procedure paper
+name: paper
+servo:
+  f_des_n: 1.0             # contact force held along the normal estimate
+  k_stiff_m_s_n: 0.01      # Eq. 2: m/s per newton of force error
+  max_force_n: 5.0         # over this: safe stop
+  lost_contact_s: 0.3      # contact gone this long inside a primitive: safe stop
+  settle_s: 1.0
+teach_in:
+  timeout_s: 60.0
+  window_s: 1.0
+  min_travel_m: 0.01
+ep1:
+  speed_m_s: 0.01
+  border_m: 0.012
+  max_travel_m: 0.06
+  start_offset_m: 0.004    # later rounds start EP1 this far inside border_m (+x)
+ep2:
+  speed_m_s: 0.02
+  corners_taxel: [[7.5, 7.5], [3, 3], [3, 12.5], [12.5, 12.5], [12.5, 3], [3, 3]]
+  reach_m: 0.0015
+  k_contact: 4.0
+ep3:
+  amplitude_rad_s: 0.15
+  period_s: 5.0
+  cycles_per_axis: 2
+  axes: [x, y, z]
+  interleave: false        # the paper: x x y y z z
+  k_contact: 6.0
+estimators:
+  gamma_n: 2.0
+  beta_n: 0.99
+  gamma_r: 1.5
+  beta_r: 0.9
+  update_every: 5
+  median_window: 15
+  derivative_window: 25
+  velocity_window: 10
+  max_rounds: 3
+  settle_rad: 0.002
+  max_excitation_std_m: 2.0e-4     # warn when the data pin a translation direction worse
+  max_excitation_std_rad: 1.0e-3   # ... or a rotation direction
+explore:
+  enabled: false           # every cycle, the whole square, rounds until the rotation settles
+verify:                    # tactcal verify (docs/verify.md)
+  pivot_angle_rad: 0.2     # each pivot turns the tool by +- this about the contact point
+  pivot_quarter_s: 1.0     # 0 -> +a, +a -> 0, 0 -> -a, -a -> 0: each at least this long
+  pivot_axes: [x, y, z]    # tool-frame axes (sums such as x+y are diagonals)
+  hold_s: 0.3              # still time before each pivot and each side of the square
+  filter_samples: 25       # running median over the contact positions (0.1 s)
+  tracking_speed_m_s: 0.02 # mean speed along a side of the square
+  max_pivot_drift_mm: 0.2
+  max_tracking_error_mm: 0.4
+  max_chain_error_mm: 0.25
+  max_truth_translation_mm: 1.0   # simulation only: against the true tool
+  max_truth_rotation_deg: 0.5
+object:                    # the fixed, sharp-tipped object
+  tip_radius_m: 1.0e-4     # a "sharp" machined tip is rounded to 0.05-0.3 mm; a ball: its radius
+  tip_radius_std_m: 1.0e-4 # how well that radius is known (1-sigma); measure it and say so
+quality:                   # a frame is written only when its 1-sigma meets these
+  max_std_translation_m: 5.0e-4   # 1-sigma, any direction; through an uncalibrated arm 0.2-0.3 mm
+  max_std_rotation_rad: 3.0e-3    # 0.17 deg
