@@ -156,12 +156,13 @@ class Calibration(TickLoop):
                       self.pp.explore.ep2_min_goals))
 
     def _translation_known(self) -> bool:
-        """The contacts so far pin the translation to the explore target."""
-        std = self.est.information.translation_std()
-        return std <= self.pp.explore.target_std_translation_m
+        """The contacts so far (those the batch will use) pin the translation to the target."""
+        std_t, _ = self.est.pinned(self.observer.taxel_health.faulty())
+        return std_t <= self.pp.explore.target_std_translation_m
 
     def _rotation_known(self) -> bool:
-        return self.est.information.rotation_std() <= self.pp.explore.target_std_rotation_rad
+        _, std_r = self.est.pinned(self.observer.taxel_health.faulty())
+        return std_r <= self.pp.explore.target_std_rotation_rad
 
     # ------------------------------------------------------------------ the result
 

@@ -303,7 +303,7 @@ class ExploreParams(_Strict):
     enabled: bool = True
     target_std_translation_m: float = Field(3e-4, gt=0.0, le=0.01, description="EP3 ends "
                                             "once the data pin the translation")
-    target_std_rotation_rad: float = Field(1.75e-3, gt=0.0, le=0.1, description="EP2 ends once "
+    target_std_rotation_rad: float = Field(1.2e-3, gt=0.0, le=0.1, description="EP2 ends once "
                                            "the data pin the rotation")
     # successive contact samples share their error (a centroid bias lasts while the contact
     # stays on a taxel): one sample per this time counts as independent
@@ -635,6 +635,18 @@ def check_together(robot: RobotProfile, sensor: SensorProfile,
             raise ProfileError(f"{where}: ep2.corners_taxel: ({col:g}, {row:g}) is off the pad "
                                f"(allowed: 0 <= column <= {sensor.cols - 1}, "
                                f"0 <= row <= {sensor.rows - 1})")
+    # a primitive asking more than the arm's bound would be clipped by the servo, silently
+    # distorting the motion the stop rules count on
+    arm = f"procedure profile '{procedure.name}' with robot profile '{robot.name}'"
+    if procedure.ep3.amplitude_rad_s > robot.max_angular_speed_rad_s:
+        raise ProfileError(f"{arm}: ep3.amplitude_rad_s: {procedure.ep3.amplitude_rad_s:g} rad/s "
+                           f"is above the arm's max_angular_speed_rad_s "
+                           f"{robot.max_angular_speed_rad_s:g}")
+    for key, v in (("ep1.speed_m_s", procedure.ep1.speed_m_s),
+                   ("ep2.speed_m_s", procedure.ep2.speed_m_s)):
+        if v > robot.max_linear_speed_m_s:
+            raise ProfileError(f"{arm}: {key}: {v:g} m/s is above the arm's "
+                               f"max_linear_speed_m_s {robot.max_linear_speed_m_s:g}")
     if procedure.servo.f_des_n < sensor.min_contact_force_n:
         raise ProfileError(f"{where}: servo.f_des_n: {procedure.servo.f_des_n:g} N is below the "
                            f"sensor's min_contact_force_n {sensor.min_contact_force_n:g} N: the "

@@ -107,3 +107,17 @@ def test_the_default_run_stops_early_and_the_paper_run_does_not():
     assert next(p for p in paper.phases if p["phase"] == "ep3")["duration_s"] == pytest.approx(
         30.0, abs=0.01)
     assert res.robot_time_s < paper.robot_time_s / 2
+
+
+def test_a_roll_faster_than_the_arm_may_turn_is_refused_before_the_run():
+    from tactcal import run
+
+    with pytest.raises(ProfileError, match="ep3.amplitude_rad_s: 0.4 rad/s is above the arm's "
+                                           "max_angular_speed_rad_s 0.3"):
+        run.load_setup("lwr4plus", "myrmex16", "default", ["ep3.amplitude_rad_s=0.4"])
+    from tactcal.profile import check_together, load_robot
+
+    slow = load_robot("lwr4plus").model_copy(update={"max_linear_speed_m_s": 0.02})
+    with pytest.raises(ProfileError, match="ep2.speed_m_s: 0.03 m/s is above the arm's "
+                                           "max_linear_speed_m_s 0.02"):
+        check_together(slow, load_sensor("myrmex16"), load_procedure("default"))

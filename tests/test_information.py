@@ -63,3 +63,17 @@ def test_plane_basis_is_orthonormal_and_perpendicular():
 def test_an_empty_monitor_knows_nothing():
     mon = InformationMonitor(0.5, 0.005)
     assert mon.translation_std() == float("inf") and mon.rotation_std() == float("inf")
+
+
+def test_contacts_near_a_faulty_taxel_are_taken_out_as_the_batch_leaves_them_out():
+    R_e, c = _samples(200, seed=3)
+    every, clear = InformationMonitor(0.5, 0.005), InformationMonitor(0.5, 0.005)
+    bad = np.array([[0.01, -0.01]])
+    near = np.linalg.norm(c[:, :2] - bad, axis=1) <= 0.01
+    assert 0 < near.sum() < 200
+    for Re, ci, n in zip(R_e, c, near, strict=True):
+        every.add(Re, ci, np.eye(3), 1e-4, spacing_s=0.5, spacing_m=0.0)
+        if not n:
+            clear.add(Re, ci, np.eye(3), 1e-4, spacing_s=0.5, spacing_m=0.0)
+    assert np.allclose(every.information(bad, 0.01), clear.information())
+    assert every.rotation_std(bad, 0.01) > every.rotation_std()

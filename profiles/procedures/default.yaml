@@ -45,7 +45,7 @@ estimators:
 explore:                   # when a primitive has seen enough (tactcal/estimators/information.py)
   enabled: true
   target_std_translation_m: 3.0e-4  # the noise part of the 1-sigma; EP3 rolls until it is met
-  target_std_rotation_rad: 1.75e-3  # 0.1 deg; EP2 (and further rounds) until it is met
+  target_std_rotation_rad: 1.2e-3   # 0.07 deg; EP2 (and further rounds) until it is met
   correlation_s: 0.5       # one contact sample per this time counts as independent
   ep2_min_goals: 5         # EP2 reaches at least this many goals of its square (of 6)
 verify:                    # tactcal verify (docs/verify.md)

@@ -4,11 +4,12 @@ Two experiments:
 - ``realistic`` noise: the refined frame's error against the truth on every
   seed (goal: under 0.5 mm and 0.3 deg on every one);
 - ``paper`` noise (N(0, 0.001) m/s on the velocities the online estimators
-  use, as the paper's simulation): the paper's online estimators alone, in
-  the paper's statistics: per run, the mean deviation from the truth and the
-  standard deviation over the stable stage (the second half of the last EP2's
-  normal updates, the second half of EP3's translation updates), averaged
-  over the runs, next to Table I.
+  use, as the paper's simulation), on the paper's sequence (procedure profile
+  ``paper``): the paper's online estimators alone, in the paper's statistics:
+  per run, the mean deviation from the truth and the standard deviation over
+  the stable stage (the second half of the last EP2's normal updates, the
+  second half of EP3's translation updates), averaged over the runs, next to
+  Table I. Either table also gives the robot's time per seed and phase.
 
 With ``--sim-noise harsh``, one experiment instead: the harsh world (an arm
 off its URDF, a rounded tip, a grasp that may slip, non-linear foam, faulty
@@ -41,6 +42,21 @@ from tactcal.verdict import MAHALANOBIS_99, SLIP_MUST_FLAG_M, covered, summarize
 
 TABLE_I = {"normal_dev": [0.0002, 0.0027, 0.004], "normal_std": [0.0256, 0.0228, 0.0111],
            "translation_dev_mm": [-0.9, 0.6, 0.2], "translation_std_mm": [1.5, 1.2, 1.4]}
+
+
+TABLE_WIDTH = 120
+
+
+def print_table(t: Table) -> None:
+    """On stderr; into a log or a pipe (80 columns by default: too few for these tables'
+    headings) at least TABLE_WIDTH wide. A terminal keeps its own width."""
+    width = err.width
+    if not err.is_terminal:
+        err.width = max(width, TABLE_WIDTH)
+    try:
+        err.print(t)
+    finally:
+        err.width = width
 
 
 PHASE_COLUMNS = ("teach_in", "settle", "ep1", "goto", "ep3", "ep2", "retreat")
@@ -225,7 +241,7 @@ def realistic_table(rows: list[dict], trials: int) -> bool:
                   f"{r['mahalanobis_translation']:.1f}", f"{r['mahalanobis_rotation']:.1f}",
                   f"{r.get('online_translation_mm', float('nan')):.2f}",
                   f"{r.get('online_rotation_deg', float('nan')):.3f}", r["verdict"])
-    err.print(t)
+    print_table(t)
     ok = [r for r in rows if not r["failed"]]
     for r in ok:
         if r["verdict"] != "frame":
@@ -262,7 +278,7 @@ def print_harsh(trials: list[dict], noise: str = "harsh") -> None:
                   f"{r['sigma_along_translation_mm']:.3f}",
                   f"{r['sigma_along_rotation_deg']:.4f}", f"{r['mahalanobis_translation']:.1f}",
                   f"{r['mahalanobis_rotation']:.1f}", str(len(r["warnings"])), *extra)
-    err.print(t)
+    print_table(t)
     err.print("mm, deg: the error; 1-sigma: what the frame's covariance says along the error; "
               "d_t, d_r: Mahalanobis distance of the translation, rotation error (3-D each); "
               "warn: warnings given")
@@ -302,7 +318,7 @@ def print_robot_times(rows: list[dict], title: str) -> None:
         t.add_row("median", f"{np.median([r['robot_time_s'] for r in timed]):.1f}",
                   *[f"{np.median([r['phase_times_s'].get(c, 0.0) for r in timed]):.1f}"
                     for c in PHASE_COLUMNS], "", "", "")
-    err.print(t)
+    print_table(t)
     if timed:
         times = np.array([r["robot_time_s"] for r in timed])
         err.print(f"robot time (teach-in to retreat): median {np.median(times):.1f} s, max "
@@ -359,11 +375,15 @@ def bench_accuracy(
     real = run_trials(trials, "realistic", profile, jobs, procedure)
     passed = realistic_table(real, trials)
     print_robot_times(real, f"realistic noise, procedure '{procedure}'")
-    paper = run_trials(trials, "paper", profile, jobs, procedure)
+    # Table I's statistics are of the paper's online estimators over the paper's sequence
+    # (the stable stage of the last EP2, of EP3): compared on that sequence, not on one that
+    # ends EP2 and EP3 as soon as the batch has what it needs
+    paper = run_trials(trials, "paper", profile, jobs, "paper")
     pk = [r for r in paper if not r["failed"] and "normal_std" in r and "translation_std_mm" in r]
     ours = {k: np.mean([r[k] for r in pk], axis=0).tolist() if pk else [float("nan")] * 3
             for k in TABLE_I}
-    t2 = Table(title=f"online estimators, paper noise, {len(pk)}/{trials} runs (Table I beside)")
+    t2 = Table(title=f"online estimators, paper noise, procedure 'paper', {len(pk)}/{trials} "
+                     "runs (Table I beside)")
     for c in ("statistic", "ours (x, y, z)", "Table I (x, y, z)", "ratio std"):
         t2.add_column(c)
     ratios = {}
@@ -376,7 +396,7 @@ def bench_accuracy(
             ratio = ", ".join(f"{v:.2f}" for v in ratios[k])
         t2.add_row(label, ", ".join(f"{v:.4f}" for v in ours[k]),
                    ", ".join(f"{v:.4f}" for v in TABLE_I[k]), ratio)
-    err.print(t2)
+    print_table(t2)
     within = all(0.5 <= v <= 2.0 for vs in ratios.values() for v in vs)
     no_wider = all(v <= 2.0 for vs in ratios.values() for v in vs)
     err.print(f"spread no wider than twice Table I's: {'yes' if no_wider else 'no'}; "

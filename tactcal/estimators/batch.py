@@ -58,6 +58,7 @@ class BatchResult:
     # the residual rms the arm's stated kinematic inaccuracy alone should leave (m)
     expected_rms_kinematic_m: float = 0.0
     used_idx: np.ndarray | None = None  # which of the given samples the fit used
+    block_samples: int = 100  # of the used samples, per block of the cluster-robust covariance
     # set by the consistency check: the fit uses only the samples from this time on
     used_from_t: float | None = None
     expected_rms_m: float = 0.0  # the residual rms the noise model predicts (all sources)
@@ -144,6 +145,23 @@ def _delay_sensitivity(full: tuple, idx: np.ndarray, x_e: np.ndarray,
     return v * ok[:, None]
 
 
+BLOCK_S = 1.2  # successive samples share their errors over about this long (taxel, foam)
+
+
+def block_samples(t: np.ndarray | None, idx: np.ndarray, minimum: int = 100,
+                  block_s: float = BLOCK_S) -> int:
+    """Samples per block of the cluster-robust covariance and of the grasp test: at least
+    ``minimum`` and at least ``block_s`` of the used samples' time. Blocks shorter than the
+    errors' correlation time count correlated errors as independent: an overconfident
+    covariance and false grasp-change alarms (a short run uses nearly every sample)."""
+    if t is None or len(idx) < 2:
+        return minimum
+    spacing = float(np.median(np.diff(t[idx])))
+    if not spacing > 0:
+        return minimum
+    return max(minimum, int(np.ceil(block_s / spacing)))
+
+
 def solve(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
           loss_scale_m: float = 0.0005) -> np.ndarray:
     """The least-squares parameters (phi, r_es, p) for samples whose contacts ``c`` already
@@ -185,6 +203,7 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
     if n < 30:
         raise ValueError(f"batch refinement needs at least 30 contact samples, got {n}")
     idx = np.linspace(0, n - 1, min(n, max_samples)).astype(int)
+    block = block_samples(t, idx, block)
     depth = -c[idx, 2]  # the tip's depth in the foam
     full = (p_e, R_e, t)
     p_e, R_e, c = p_e[idx], R_e[idx], c[idx] + np.array([0.0, 0.0, radius_m])
@@ -257,5 +276,6 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
     return BatchResult(R_es=R, r_es=th[3:6].copy(), tip_world=th[6:9].copy(), covariance=cov,
                        rms_m=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), n_samples=len(c),
                        residuals_m=np.linalg.norm(res, axis=1), excitation=exc, warnings=warnings,
-                       expected_rms_kinematic_m=float(np.sqrt(kin_ms)), used_idx=idx)
+                       expected_rms_kinematic_m=float(np.sqrt(kin_ms)), used_idx=idx,
+                       block_samples=block)
 

@@ -92,14 +92,16 @@ def _cell_scores(J: np.ndarray, R_e: np.ndarray, R: np.ndarray, c: np.ndarray,
 
 
 def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
-                 t: np.ndarray, phases: np.ndarray, t0: float = 0.0, block: int = 100,
+                 t: np.ndarray, phases: np.ndarray, t0: float = 0.0, block: int | None = None,
                  min_blocks: int = 3, alpha: float = 0.01,
                  kinematics: KinematicUncertainty | None = None, q: np.ndarray | None = None,
                  max_kinematic_samples: int = 300, centroid_bias_m: float = 0.0,
                  cell_m: float = 0.005) -> GraspChange:
     """Test the samples (time order; ``c`` with the tip's radius added) for a change of the
-    grasp, around the whole fit ``whole`` (which used the samples ``whole.used_idx``)."""
+    grasp, around the whole fit ``whole`` (which used the samples ``whole.used_idx``), in
+    blocks of ``block`` used samples (default: the whole fit's)."""
     idx = whole.used_idx if whole.used_idx is not None else np.arange(len(c))
+    block = block or whole.block_samples
     p_e, R_e, c, t, phases = p_e[idx], R_e[idx], c[idx], t[idx], phases[idx]
     q = q[idx] if q is not None else None
     n_blocks = len(c) // block

@@ -48,6 +48,11 @@ class InformationMonitor:
         self._A = np.zeros((6, 6))  # sum of w J6^T J6
         self._b = np.zeros((6, 3))  # sum of w J6^T (the tip columns are -I)
         self._w = 0.0  # sum of w (the tip block is this times I)
+        # per sample, so that contacts near a taxel found faulty later can be taken out again
+        self._each_A = np.zeros((256, 6, 6))
+        self._each_b = np.zeros((256, 6, 3))
+        self._each_w = np.zeros(256)
+        self._xy = np.zeros((256, 2))
         self.samples = 0
 
     def add(self, R_e: np.ndarray, c_s: np.ndarray, R_es: np.ndarray, sigma_m: float,
@@ -62,31 +67,55 @@ class InformationMonitor:
         # (the taxels' bias pattern), only one counts as independent
         share = max(spacing_s / self.correlation_s, spacing_m / self.correlation_m)
         w = min(1.0, share) / (sigma_m * sigma_m)
-        self._A += w * (J6.T @ J6)
-        self._b += w * J6.T
+        k = self.samples
+        if k == len(self._each_w):
+            self._each_A = np.concatenate([self._each_A, np.zeros_like(self._each_A)])
+            self._each_b = np.concatenate([self._each_b, np.zeros_like(self._each_b)])
+            self._each_w = np.concatenate([self._each_w, np.zeros_like(self._each_w)])
+            self._xy = np.concatenate([self._xy, np.zeros_like(self._xy)])
+        self._each_A[k] = w * (J6.T @ J6)
+        self._each_b[k] = w * J6.T
+        self._each_w[k] = w
+        self._xy[k] = c_s[:2]
+        self._A += self._each_A[k]
+        self._b += self._each_b[k]
         self._w += w
-        self.samples += 1
+        self.samples = k + 1
 
-    def information(self) -> np.ndarray:
-        """6 x 6 information with the tip's centre marginalised out."""
-        if self._w <= 0.0:
+    def information(self, exclude_xy: np.ndarray | None = None,
+                    radius_m: float = 0.0) -> np.ndarray:
+        """6 x 6 information with the tip's centre marginalised out, without the contacts
+        within ``radius_m`` of any of the points ``exclude_xy`` (K, 2) on the pad (the batch
+        leaves those near a dead or hot taxel out)."""
+        A, b, w = self._A, self._b, self._w
+        if exclude_xy is not None and len(exclude_xy):
+            xy = self._xy[:self.samples]
+            d = np.linalg.norm(xy[:, None, :] - np.asarray(exclude_xy)[None], axis=2)
+            out = np.any(d <= radius_m, axis=1)
+            if out.any():
+                A = A - self._each_A[:self.samples][out].sum(axis=0)
+                b = b - self._each_b[:self.samples][out].sum(axis=0)
+                w = w - float(self._each_w[:self.samples][out].sum())
+        if w <= 0.0:
             return np.zeros((6, 6))
-        return self._A - self._b @ self._b.T / self._w
+        return A - b @ b.T / w
 
-    def std_in(self, block: slice, directions: np.ndarray) -> float:
+    def std_in(self, block: slice, directions: np.ndarray, exclude_xy: np.ndarray | None = None,
+               radius_m: float = 0.0) -> float:
         """The largest 1-sigma over the span of ``directions`` (3, k) within ``block``
         (rotation ``slice(0, 3)`` or translation ``slice(3, 6)``), the other block known."""
-        info = self.information()[block, block]
+        info = self.information(exclude_xy, radius_m)[block, block]
         sub = directions.T @ info @ directions
         lam = float(np.linalg.eigvalsh(0.5 * (sub + sub.T))[0])
         return float(np.sqrt(1.0 / lam)) if lam > 1e-300 else float("inf")
 
-    def translation_std(self, roll_axis: np.ndarray | None = None) -> float:
+    def translation_std(self, roll_axis: np.ndarray | None = None,
+                        exclude_xy: np.ndarray | None = None, radius_m: float = 0.0) -> float:
         """Worst translation 1-sigma; with ``roll_axis``, only in the plane perpendicular to it
         (what rolling about that axis of the flange pins)."""
         dirs = np.eye(3) if roll_axis is None else plane_basis(roll_axis)
-        return self.std_in(slice(3, 6), dirs)
+        return self.std_in(slice(3, 6), dirs, exclude_xy, radius_m)
 
-    def rotation_std(self) -> float:
+    def rotation_std(self, exclude_xy: np.ndarray | None = None, radius_m: float = 0.0) -> float:
         """Worst rotation 1-sigma (rad), any axis."""
-        return self.std_in(slice(0, 3), np.eye(3))
+        return self.std_in(slice(0, 3), np.eye(3), exclude_xy, radius_m)

@@ -310,14 +310,27 @@ class CalibrationEstimator:
             self._exclude_xy = np.zeros((0, 2))
             return []
         before = int(np.count_nonzero(self._contact_mask()))
-        xs, ys = taxel_centres(self.sensor)
-        self._exclude_xy = np.array([(xs[f.row, f.col], ys[f.row, f.col]) for f in faulty])
+        self._exclude_xy = self.faulty_xy(faulty)
         left_out = before - int(np.count_nonzero(self._contact_mask()))
         names = "; ".join(f.describe() for f in faulty)
         return [f"{names}: the {left_out} contact samples within "
                 f"{EXCLUDE_PITCHES * self.sensor.pitch_m * 1000:.0f} mm of "
                 f"{'it' if len(faulty) == 1 else 'them'} were left out of "
                 "the fit (check the pad with `tactcal doctor --sensor URL --watch`)"]
+
+    def faulty_xy(self, faulty: Sequence[FaultyTaxel]) -> np.ndarray:
+        """(K, 2): the centres (m) of ``faulty`` taxels on the pad."""
+        xs, ys = taxel_centres(self.sensor)
+        return np.array([(xs[f.row, f.col], ys[f.row, f.col]) for f in faulty]).reshape(-1, 2)
+
+    def pinned(self, faulty: Sequence[FaultyTaxel] = ()) -> tuple[float, float]:
+        """(translation, rotation): the worst 1-sigma (m, rad) the contacts so far allow, the
+        noise part (:mod:`tactcal.estimators.information`), leaving out those the batch will
+        leave out near the ``faulty`` taxels found so far."""
+        xy = self.faulty_xy(faulty)
+        radius = EXCLUDE_PITCHES * self.sensor.pitch_m
+        return (self.information.translation_std(None, xy, radius),
+                self.information.rotation_std(xy, radius))
 
     def contact_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(p_e, R_e, c, phase) of every in-contact sample well inside the pad."""
