@@ -2,7 +2,8 @@
 
     teach-in (gravity compensation, a person guides the tool to the tip)
     -> settle -> EP1 (+EST1) -> goto centre -> EP3 (+EST3) -> EP2 (+EST2)
-    -> rounds of [goto start -> EP1 -> EP2] until the rotation settles
+    -> rounds of [goto start -> EP1 -> EP2] until the rotation settles (the paper), or
+       of EP2 while the data do not pin the rotation yet (explore, docs/procedure.md)
     -> retreat -> batch refinement -> ToolFrame
 
 The tick itself (sense, safety checks, servo, command, record) and the safe
@@ -127,9 +128,10 @@ class Calibration(TickLoop):
             if self._explore and self._rotation_known():
                 break  # the slides so far pin the rotation: another round adds nothing needed
             before = self.est.R_es.copy()
-            self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
-            self._run(EP1(pp.ep1, self.sp))
-            self._run_ep2()
+            if not self._explore:  # the paper: EP1 again, its online angle with the new normal
+                self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
+                self._run(EP1(pp.ep1, self.sp))
+            self._run_ep2()  # the slides the rotation still needs
             change = rotation_angle(before, self.est.R_es)
             self.phases.append({"phase": "round", "rotation_change_rad": change})
             if not self._explore and change < pp.estimators.settle_rad:

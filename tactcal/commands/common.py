@@ -94,6 +94,10 @@ class RichReporter:
         if self._progress is not None:
             self._progress.update(self._task, completed=1.0)
             self._stop()
+        if summary.get("ended_early"):  # the stop rule ended it: say why it was enough
+            what = (f"{summary['cycles']} roll cycles pin the translation" if "cycles" in summary
+                    else f"{summary['goals_reached']} goals pin the rotation")
+            self.console.print(f"  {name}: enough after {summary['duration_s']:.1f} s: {what}")
 
     def warn(self, text: str) -> None:
         self._stop()
