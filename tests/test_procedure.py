@@ -41,12 +41,13 @@ def test_estimators_never_see_the_truth():
 
 
 def test_later_rounds_start_where_the_procedure_profile_says():
-    """ep1.start_offset_m places the contact before each later round's EP1 (it was a constant)."""
+    """ep1.start_offset_m places the contact before each later round's EP1 (it was a constant;
+    the paper's rounds: with explore a round is EP2 alone)."""
     from tactcal.procedure import Calibration
     from tactcal.profile import load_procedure, load_robot, load_sensor
 
     rp, sp = load_robot("lwr4plus"), load_sensor("myrmex16")
-    pp = load_procedure("default", ["ep1.start_offset_m=0.007", "estimators.max_rounds=2"])
+    pp = load_procedure("paper", ["ep1.start_offset_m=0.007", "estimators.max_rounds=2"])
     goals: list[np.ndarray] = []
 
     class Dry(Calibration):  # the sequence's decisions only: no devices, no primitives

@@ -16,7 +16,7 @@ ep1:
   speed_m_s: 0.01
   border_m: 0.012
   max_travel_m: 0.06
-  start_offset_m: 0.004    # later rounds start EP1 this far inside border_m (+x)
+  start_offset_m: 0.004    # without explore, later rounds start EP1 this far inside border_m (+x)
 ep2:
   speed_m_s: 0.03          # the paper's 0.02 adds 4 s for nothing the batch needs
   corners_taxel: [[7.5, 7.5], [3, 3], [3, 12.5], [12.5, 12.5], [12.5, 3], [3, 3]]
