@@ -120,8 +120,8 @@ class Calibration(TickLoop):
         self._run(EP3(pp.ep3, pp.servo.f_des_n, self._translation_known if self._explore else None))
         if self._explore and not self._translation_known():
             self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
-                       f"to {pp.explore.target_std_translation_m * 1000:.3f} mm; raise "
-                       "ep3.cycles_per_axis or ep3.amplitude_rad_s")
+                       f"to {pp.explore.target_std_translation_m * 1000:.3f} mm"
+                       f"{self._faulty_note()}; raise ep3.cycles_per_axis or ep3.amplitude_rad_s")
         self._run_ep2()
         half = self.sp.size_m[0] / 2.0 - pp.ep1.border_m - pp.ep1.start_offset_m
         for _ in range(1, pp.estimators.max_rounds):
@@ -142,8 +142,8 @@ class Calibration(TickLoop):
                            f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
         if self._explore and not self._rotation_known():
             self._warn(f"after {pp.estimators.max_rounds} rounds the slides still do not pin the "
-                       f"rotation to {np.degrees(pp.explore.target_std_rotation_rad):.3f} deg; "
-                       "raise estimators.max_rounds")
+                       f"rotation to {np.degrees(pp.explore.target_std_rotation_rad):.3f} deg"
+                       f"{self._faulty_note()}; raise estimators.max_rounds")
         self._run(Retreat())
         self._set_mode(ControlMode.MONITOR)
 
@@ -161,6 +161,11 @@ class Calibration(TickLoop):
         """The contacts so far (those the batch will use) pin the translation to the target."""
         std_t, _ = self.est.pinned(self.observer.taxel_health.faulty())
         return std_t <= self.pp.explore.target_std_translation_m
+
+    def _faulty_note(self) -> str:
+        n = len(self.observer.taxel_health.faulty())
+        return (f" (the contacts near {n} dead or hot taxel{'s' if n > 1 else ''} do not count)"
+                if n else "")
 
     def _rotation_known(self) -> bool:
         _, std_r = self.est.pinned(self.observer.taxel_health.faulty())
