@@ -120,7 +120,7 @@ class Calibration(TickLoop):
         self._run(EP3(pp.ep3, pp.servo.f_des_n, self._translation_known if self._explore else None))
         if self._explore and not self._translation_known():
             self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
-                       f"to {pp.explore.target_std_translation_m * 1000:.3f} mm"
+                       f"to {self._targets[0] * 1000:.3f} mm"
                        f"{self._faulty_note()}; raise ep3.cycles_per_axis or ep3.amplitude_rad_s")
         self._run_ep2()
         half = self.sp.size_m[0] / 2.0 - pp.ep1.border_m - pp.ep1.start_offset_m
@@ -142,7 +142,7 @@ class Calibration(TickLoop):
                            f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
         if self._explore and not self._rotation_known():
             self._warn(f"after {pp.estimators.max_rounds} rounds the slides still do not pin the "
-                       f"rotation to {np.degrees(pp.explore.target_std_rotation_rad):.3f} deg"
+                       f"rotation to {np.degrees(self._targets[1]):.3f} deg"
                        f"{self._faulty_note()}; raise estimators.max_rounds")
         self._run(Retreat())
         self._set_mode(ControlMode.MONITOR)
@@ -157,10 +157,17 @@ class Calibration(TickLoop):
         self._run(EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
                       self.pp.explore.ep2_min_goals))
 
+    @property
+    def _targets(self) -> tuple[float, float]:
+        """(translation m, rotation rad): explore's targets, or the gate's where tighter."""
+        e, q = self.pp.explore, self.pp.quality
+        return (min(e.target_std_translation_m, q.max_std_translation_m),
+                min(e.target_std_rotation_rad, q.max_std_rotation_rad))
+
     def _translation_known(self) -> bool:
         """The contacts so far (those the batch will use) pin the translation to the target."""
         std_t, _ = self.est.pinned(self.observer.taxel_health.faulty())
-        return std_t <= self.pp.explore.target_std_translation_m
+        return std_t <= self._targets[0]
 
     def _faulty_note(self) -> str:
         n = len(self.observer.taxel_health.faulty())
@@ -169,7 +176,7 @@ class Calibration(TickLoop):
 
     def _rotation_known(self) -> bool:
         _, std_r = self.est.pinned(self.observer.taxel_health.faulty())
-        return std_r <= self.pp.explore.target_std_rotation_rad
+        return std_r <= self._targets[1]
 
     # ------------------------------------------------------------------ the result
 

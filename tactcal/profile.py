@@ -408,18 +408,6 @@ class ProcedureProfile(_Strict):
     object: ObjectParams = ObjectParams()
     quality: QualityParams = QualityParams()
 
-    @model_validator(mode="after")
-    def _explore_within_quality(self) -> ProcedureProfile:
-        # exploring to a looser noise target than the gate's leaves a frame the gate refuses
-        e, q = self.explore, self.quality
-        if e.target_std_translation_m > q.max_std_translation_m:
-            raise ValueError(f"explore.target_std_translation_m: {e.target_std_translation_m:g} m "
-                             f"is above quality.max_std_translation_m {q.max_std_translation_m:g}")
-        if e.target_std_rotation_rad > q.max_std_rotation_rad:
-            raise ValueError(f"explore.target_std_rotation_rad: {e.target_std_rotation_rad:g} rad "
-                             f"is above quality.max_std_rotation_rad {q.max_std_rotation_rad:g}")
-        return self
-
 
 # --------------------------------------------------------------------------- loading
 

@@ -86,9 +86,13 @@ def test_ep2_ends_at_the_first_goal_after_min_goals_where_the_data_suffice():
     assert early.i == 3 and early.report() == {"goals_reached": 3, "ended_early": True}
 
 
-def test_an_explore_target_looser_than_the_quality_gate_is_refused(tmp_path):
-    with pytest.raises(ProfileError, match="explore.target_std_translation_m.*quality"):
-        load_procedure("default", ["explore.target_std_translation_m=0.001"])
+def test_a_gate_tighter_than_the_explore_target_is_what_exploring_aims_for():
+    from tactcal.procedure import Calibration
+    from tactcal.profile import load_robot
+
+    pp = load_procedure("default", ["quality.max_std_translation_m=1e-4"])
+    cal = Calibration(None, None, load_robot("lwr4plus"), load_sensor("myrmex16"), pp)
+    assert cal._targets == (1e-4, pp.explore.target_std_rotation_rad)
 
 
 def test_the_default_run_stops_early_and_the_paper_run_does_not():
