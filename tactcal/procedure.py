@@ -2,7 +2,8 @@
 
     teach-in (gravity compensation, a person guides the tool to the tip)
     -> settle -> EP1 (+EST1) -> goto centre -> EP3 (+EST3) -> EP2 (+EST2)
-    -> rounds of [goto start -> EP1 -> EP2] until the rotation settles
+    -> rounds of [goto start -> EP1 -> EP2] until the rotation settles (the paper), or
+       of EP2 while the data do not pin the rotation yet (explore, docs/procedure.md)
     -> retreat -> batch refinement -> ToolFrame
 
 The tick itself (sense, safety checks, servo, command, record) and the safe
@@ -72,7 +73,7 @@ class Calibration(TickLoop):
                  velocity_noise_m_s: float = 0.0, noise_seed: int = 0,
                  arm: ArmModel | None = None) -> None:
         self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
-                                        velocity_noise_m_s, noise_seed)
+                                        velocity_noise_m_s, noise_seed, procedure.explore)
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self.est,
                          recorder=recorder, reporter=reporter, arm=arm)
 
@@ -116,24 +117,66 @@ class Calibration(TickLoop):
         self._run(Hold(pp.servo.settle_s))
         self._run(EP1(pp.ep1, self.sp))
         self._goto(np.zeros(2))
-        self._run(EP3(pp.ep3, pp.servo.f_des_n))
-        self._run(EP2(pp.ep2, self.sp))
+        self._run(EP3(pp.ep3, pp.servo.f_des_n, self._translation_known if self._explore else None))
+        if self._explore and not self._translation_known():
+            self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
+                       f"to {self._targets[0] * 1000:.3f} mm"
+                       f"{self._faulty_note()}; raise ep3.cycles_per_axis or ep3.amplitude_rad_s")
+        self._run_ep2()
         half = self.sp.size_m[0] / 2.0 - pp.ep1.border_m - pp.ep1.start_offset_m
         for _ in range(1, pp.estimators.max_rounds):
+            if self._explore and self._rotation_known():
+                break  # the slides so far pin the rotation: another round adds nothing needed
             before = self.est.R_es.copy()
-            self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
-            self._run(EP1(pp.ep1, self.sp))
-            self._run(EP2(pp.ep2, self.sp))
+            if not self._explore:  # the paper: EP1 again, its online angle with the new normal
+                self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
+                self._run(EP1(pp.ep1, self.sp))
+            self._run_ep2()  # the slides the rotation still needs
             change = rotation_angle(before, self.est.R_es)
             self.phases.append({"phase": "round", "rotation_change_rad": change})
-            if change < pp.estimators.settle_rad:
+            if not self._explore and change < pp.estimators.settle_rad:
                 break
         else:
-            if pp.estimators.max_rounds > 1:
+            if pp.estimators.max_rounds > 1 and not self._explore:
                 self._warn("the rotation estimate had not settled after "
                            f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
+        if self._explore and not self._rotation_known():
+            self._warn(f"after {pp.estimators.max_rounds} rounds the slides still do not pin the "
+                       f"rotation to {np.degrees(self._targets[1]):.3f} deg"
+                       f"{self._faulty_note()}; raise estimators.max_rounds")
         self._run(Retreat())
         self._set_mode(ControlMode.MONITOR)
+
+    # ------------------------------------------------------------------ when to stop exploring
+
+    @property
+    def _explore(self) -> bool:
+        return self.pp.explore.enabled
+
+    def _run_ep2(self) -> None:
+        self._run(EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
+                      self.pp.explore.ep2_min_goals))
+
+    @property
+    def _targets(self) -> tuple[float, float]:
+        """(translation m, rotation rad): explore's targets, or the gate's where tighter."""
+        e, q = self.pp.explore, self.pp.quality
+        return (min(e.target_std_translation_m, q.max_std_translation_m),
+                min(e.target_std_rotation_rad, q.max_std_rotation_rad))
+
+    def _translation_known(self) -> bool:
+        """The contacts so far (those the batch will use) pin the translation to the target."""
+        std_t, _ = self.est.pinned(self.observer.taxel_health.faulty())
+        return std_t <= self._targets[0]
+
+    def _faulty_note(self) -> str:
+        n = len(self.observer.taxel_health.faulty())
+        return (f" (the contacts near {n} dead or hot taxel{'s' if n > 1 else ''} do not count)"
+                if n else "")
+
+    def _rotation_known(self) -> bool:
+        _, std_r = self.est.pinned(self.observer.taxel_health.faulty())
+        return std_r <= self._targets[1]
 
     # ------------------------------------------------------------------ the result
 

@@ -269,8 +269,10 @@ class EP3Params(_Strict):
     amplitude_rad_s: float = Field(0.15, gt=0.0, le=0.5)
     # a short period makes the sinusoid's angular acceleration (amplitude x 2 pi / period) jerk
     period_s: float = Field(5.0, ge=1.0, le=60.0)
-    cycles_per_axis: int = Field(2, ge=1, le=20)
+    cycles_per_axis: int = Field(2, ge=1, le=20, description="at most, with explore.enabled")
     axes: list[Literal["x", "y", "z"]] = Field(default=["x", "y", "z"], min_length=1)
+    interleave: bool = Field(False, description="cycles in passes over the axes (x y z x y z); "
+                             "false: the paper's x x y y z z")
     k_contact: float = Field(6.0, ge=0.0, le=MAX_CONTACT_GAIN)
 
 
@@ -310,6 +312,22 @@ class EstimatorParams(_Strict):
         2e-4, gt=0.0, description="warn if the data pin some translation direction worse")
     max_excitation_std_rad: float = Field(
         1e-3, gt=0.0, description="warn if the data pin some rotation direction worse")
+
+
+class ExploreParams(_Strict):
+    """When a primitive has seen enough: the noise part of the frame's 1-sigma each primitive
+    aims for in its own directions (:mod:`tactcal.estimators.information`). Off: the paper's
+    fixed sequence (every EP3 cycle, the whole EP2 square, rounds until the rotation settles)."""
+
+    enabled: bool = True
+    target_std_translation_m: float = Field(3e-4, gt=0.0, le=0.01, description="EP3 ends "
+                                            "once the data pin the translation")
+    target_std_rotation_rad: float = Field(1.2e-3, gt=0.0, le=0.1, description="EP2 ends once "
+                                           "the data pin the rotation")
+    # successive contact samples share their error (a centroid bias lasts while the contact
+    # stays on a taxel): one sample per this time counts as independent
+    correlation_s: float = Field(0.5, gt=0.0, le=10.0)
+    ep2_min_goals: int = Field(3, ge=1, description="EP2 reaches at least this many corners")
 
 
 class VerifyParams(_Strict):
@@ -403,6 +421,7 @@ class ProcedureProfile(_Strict):
     ep2: EP2Params = EP2Params()
     ep3: EP3Params = EP3Params()
     estimators: EstimatorParams = EstimatorParams()
+    explore: ExploreParams = ExploreParams()
     verify: VerifyParams = VerifyParams()
     edge: EdgeParams = EdgeParams()
     object: ObjectParams = ObjectParams()
@@ -627,6 +646,18 @@ def check_together(robot: RobotProfile, sensor: SensorProfile,
             raise ProfileError(f"{where}: ep2.corners_taxel: ({col:g}, {row:g}) is off the pad "
                                f"(allowed: 0 <= column <= {sensor.cols - 1}, "
                                f"0 <= row <= {sensor.rows - 1})")
+    # a primitive asking more than the arm's bound would be clipped by the servo, silently
+    # distorting the motion the stop rules count on
+    arm = f"procedure profile '{procedure.name}' with robot profile '{robot.name}'"
+    if procedure.ep3.amplitude_rad_s > robot.max_angular_speed_rad_s:
+        raise ProfileError(f"{arm}: ep3.amplitude_rad_s: {procedure.ep3.amplitude_rad_s:g} rad/s "
+                           f"is above the arm's max_angular_speed_rad_s "
+                           f"{robot.max_angular_speed_rad_s:g}")
+    for key, v in (("ep1.speed_m_s", procedure.ep1.speed_m_s),
+                   ("ep2.speed_m_s", procedure.ep2.speed_m_s)):
+        if v > robot.max_linear_speed_m_s:
+            raise ProfileError(f"{arm}: {key}: {v:g} m/s is above the arm's "
+                               f"max_linear_speed_m_s {robot.max_linear_speed_m_s:g}")
     if procedure.servo.f_des_n < sensor.min_contact_force_n:
         raise ProfileError(f"{where}: servo.f_des_n: {procedure.servo.f_des_n:g} N is below the "
                            f"sensor's min_contact_force_n {sensor.min_contact_force_n:g} N: the "

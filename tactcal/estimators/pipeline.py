@@ -26,6 +26,7 @@ import numpy as np
 from tactcal.estimators.angle import estimate_alpha, principal_axis
 from tactcal.estimators.batch import BatchResult, refine
 from tactcal.estimators.consistency import GraspChange, grasp_change
+from tactcal.estimators.information import InformationMonitor
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.normal import NormalEstimator
 from tactcal.estimators.signals import contact_velocity, flange_velocity
@@ -34,6 +35,7 @@ from tactcal.frames import Rz, frame_from_normal, rotation_angle
 from tactcal.phases import Phase
 from tactcal.profile import (
     EstimatorParams,
+    ExploreParams,
     ObjectParams,
     QualityParams,
     SensorProfile,
@@ -47,6 +49,7 @@ CONTACT_PHASES = tuple(p.value for p in (Phase.SETTLE, Phase.EP1, Phase.EP2, Pha
 # thousands of samples is known to a few per cent; a clean run sits at or below the
 # prediction (its centroid bias is a 1-sigma figure)
 RESIDUAL_WARN_RATIO = 1.5
+EDGE_MARGIN_M = 0.006  # blobs cut by the pad's edge bias their centroids: the batch skips them
 
 
 def frame_too_uncertain(cov: np.ndarray, quality: QualityParams) -> str | None:
@@ -104,10 +107,17 @@ class Trace:
 
 class CalibrationEstimator:
     def __init__(self, sensor: SensorProfile, params: EstimatorParams, teach: TeachInParams,
-                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0) -> None:
+                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0,
+                 explore: ExploreParams | None = None) -> None:
         self.sensor = sensor
         self.p = params
         self.teach = teach
+        # what the contacts so far pin: the procedure's stop rules read it
+        self.information = InformationMonitor((explore or ExploreParams()).correlation_s,
+                                              sensor.pitch_m)
+        self._info_t: float | None = None
+        self._info_c = np.zeros(2)
+        self._info_half = np.array(sensor.size_m) / 2.0 - EDGE_MARGIN_M
         self._vel_noise = velocity_noise_m_s
         self._rng = np.random.default_rng([noise_seed, 7])
         cap = 1 << 16
@@ -173,8 +183,24 @@ class CalibrationEstimator:
             self._c[k] = (contact.x, contact.y, -self.sensor.compliance_m_per_n * contact.force_n)
         self._phase[k] = self.phase
         self.n = k + 1
+        if ok and k % self.p.update_every == 0:
+            self._add_information(t, g_T_e[:3, :3], self._c[k])
         if self.phase in ("ep1", "ep2", "ep3") and (k - self._phase_start) % self.p.update_every == 0:
             self._online_update()
+
+    def _add_information(self, t: float, R_e: np.ndarray, c: np.ndarray) -> None:
+        """A contact the batch will use adds to the running information (every
+        ``update_every``-th tick: the information of its neighbours is nearly the same)."""
+        if (self.R_es is None or self.phase not in CONTACT_PHASES
+                or np.any(np.abs(c[:2]) > self._info_half)):
+            return
+        first = self._info_t is None
+        spacing_s = 0.0 if first else t - self._info_t
+        spacing_m = 0.0 if first else float(np.hypot(*(c[:2] - self._info_c)))
+        self._info_t, self._info_c = t, c[:2].copy()
+        sp = self.sensor
+        sigma = float(np.sqrt(2.0 * sp.centroid_bias_m**2 + (sp.compliance_rel_error * c[2]) ** 2))
+        self.information.add(R_e, c, self.R_es, sigma, spacing_s, spacing_m)
 
     def _online_update(self) -> None:
         m = self.n - 1 - self._lag
@@ -271,7 +297,7 @@ class CalibrationEstimator:
     def _contact_mask(self) -> np.ndarray:
         n = self.n
         use = self._ok[:n] & np.isin(self._phase[:n], CONTACT_PHASES)
-        half = np.array(self.sensor.size_m) / 2.0 - 0.006  # blobs cut by the edge bias centroids
+        half = np.array(self.sensor.size_m) / 2.0 - EDGE_MARGIN_M
         use &= np.all(np.abs(self._c[:n, :2]) <= half, axis=1)
         if len(self._exclude_xy):  # blobs over a dead or hot taxel: their centroids are pulled
             d = np.linalg.norm(self._c[:n, None, :2] - self._exclude_xy[None], axis=2)
@@ -284,14 +310,27 @@ class CalibrationEstimator:
             self._exclude_xy = np.zeros((0, 2))
             return []
         before = int(np.count_nonzero(self._contact_mask()))
-        xs, ys = taxel_centres(self.sensor)
-        self._exclude_xy = np.array([(xs[f.row, f.col], ys[f.row, f.col]) for f in faulty])
+        self._exclude_xy = self.faulty_xy(faulty)
         left_out = before - int(np.count_nonzero(self._contact_mask()))
         names = "; ".join(f.describe() for f in faulty)
         return [f"{names}: the {left_out} contact samples within "
                 f"{EXCLUDE_PITCHES * self.sensor.pitch_m * 1000:.0f} mm of "
                 f"{'it' if len(faulty) == 1 else 'them'} were left out of "
                 "the fit (check the pad with `tactcal doctor --sensor URL --watch`)"]
+
+    def faulty_xy(self, faulty: Sequence[FaultyTaxel]) -> np.ndarray:
+        """(K, 2): the centres (m) of ``faulty`` taxels on the pad."""
+        xs, ys = taxel_centres(self.sensor)
+        return np.array([(xs[f.row, f.col], ys[f.row, f.col]) for f in faulty]).reshape(-1, 2)
+
+    def pinned(self, faulty: Sequence[FaultyTaxel] = ()) -> tuple[float, float]:
+        """(translation, rotation): the worst 1-sigma (m, rad) the contacts so far allow, the
+        noise part (:mod:`tactcal.estimators.information`), leaving out those the batch will
+        leave out near the ``faulty`` taxels found so far."""
+        xy = self.faulty_xy(faulty)
+        radius = EXCLUDE_PITCHES * self.sensor.pitch_m
+        return (self.information.translation_std(None, xy, radius),
+                self.information.rotation_std(xy, radius))
 
     def contact_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(p_e, R_e, c, phase) of every in-contact sample well inside the pad."""
