@@ -69,10 +69,8 @@ class Calibration(TickLoop):
     def __init__(self, robot: Robot, sensor: TactileSensor, robot_profile: RobotProfile,
                  sensor_profile: SensorProfile, procedure: ProcedureProfile,
                  recorder: Recorder | None = None, reporter: Reporter | None = None,
-                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0,
                  arm: ArmModel | None = None) -> None:
-        self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
-                                        velocity_noise_m_s, noise_seed)
+        self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in)
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self.est,
                          recorder=recorder, reporter=reporter, arm=arm)
 

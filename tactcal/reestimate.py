@@ -43,9 +43,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
         raise InputError(f"{path}: recorded with robot profile '{meta['robot']['name']}', "
                          f"not '{rp.name}': pass --robot-profile {meta['robot']['name']}")
     arm = ArmModel(rp)
-    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in,
-                               float(meta.get("velocity_noise_m_s", 0.0)),
-                               int(meta.get("noise_seed", 0)))
+    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in)
     observer = Observer(sp, est)
     open_phase = False
     fault = ""  # why the recorded run stopped, if it did

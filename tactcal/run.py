@@ -30,7 +30,7 @@ import numpy as np
 
 from tactcal import __version__
 from tactcal.atomic import check_writable
-from tactcal.devices import Preflights, RecordedSource, Robot, TactileSensor, robot_stats
+from tactcal.devices import Preflights, Robot, TactileSensor, robot_stats
 from tactcal.errors import InputError
 from tactcal.profile import (
     ProcedureProfile,
@@ -132,17 +132,6 @@ def open_devices(setup: Setup, robot_url: str, sensor_url: str) -> None:
             dev.preflight()
 
 
-def estimator_noise(setup: Setup) -> tuple[float, int]:
-    """(velocity noise, seed) the paper's noise model adds to the estimators' velocity input:
-    the simulated world's, or the one the replayed recording was made with; none on hardware."""
-    if setup.world is not None and setup.simulation is not None:
-        return setup.world.noise.velocity_sigma_m_s, int(setup.simulation["seed"])
-    if isinstance(setup.robot, RecordedSource):
-        meta = setup.robot.recording_metadata
-        return float(meta.get("velocity_noise_m_s", 0.0)), int(meta.get("noise_seed", 0))
-    return 0.0, 0
-
-
 def command_line() -> list[str]:
     return ["tactcal", *sys.argv[1:]]
 
@@ -235,17 +224,11 @@ def calibrate(setup: Setup, robot_url: str, sensor_url: str, *, recording: str |
     command = command if command is not None else command_line()
     if recording is not None:
         check_writable(Path(recording), force_record)
-    def noise() -> dict:  # a replay's comes from its recording: asked once the robot is open
-        sigma, seed = estimator_noise(setup)
-        return {"velocity_noise_m_s": sigma, "noise_seed": seed}
-
-    rec = _open_run(setup, robot_url, sensor_url, recording, force_record, command, noise)
-    velocity_noise, noise_seed = estimator_noise(setup)
+    rec = _open_run(setup, robot_url, sensor_url, recording, force_record, command, dict)
     t_wall = time.monotonic()
     try:
         cal = Calibration(setup.robot, setup.sensor, setup.robot_profile, setup.sensor_profile,
-                          setup.procedure, recorder=rec, reporter=reporter,
-                          velocity_noise_m_s=velocity_noise, noise_seed=noise_seed)
+                          setup.procedure, recorder=rec, reporter=reporter)
         result = cal.run()
         rec.tool_frame(result.frame)  # /tf_static and /robot_description of the recording
     finally:

@@ -42,8 +42,7 @@ def simulate(seed: int, noise: str = "realistic", robot: str = "lwr4plus"):
     rp, sp, pp = load_robot(robot), load_sensor("myrmex16"), load_procedure("default")
     world = SimWorld(rp, sp, seed=seed, noise=noise)
     ctx = DeviceContext(rp, sp, world)
-    cal = Calibration(robot_from_url("sim://", ctx), sensor_from_url("sim://", ctx), rp, sp, pp,
-                      velocity_noise_m_s=world.noise.velocity_sigma_m_s, noise_seed=seed)
+    cal = Calibration(robot_from_url("sim://", ctx), sensor_from_url("sim://", ctx), rp, sp, pp)
     return cal.run(), world
 
 

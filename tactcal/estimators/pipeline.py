@@ -103,13 +103,11 @@ class Trace:
 
 
 class CalibrationEstimator:
-    def __init__(self, sensor: SensorProfile, params: EstimatorParams, teach: TeachInParams,
-                 velocity_noise_m_s: float = 0.0, noise_seed: int = 0) -> None:
+    def __init__(self, sensor: SensorProfile, params: EstimatorParams,
+                 teach: TeachInParams) -> None:
         self.sensor = sensor
         self.p = params
         self.teach = teach
-        self._vel_noise = velocity_noise_m_s
-        self._rng = np.random.default_rng([noise_seed, 7])
         cap = 1 << 16
         self._t = np.zeros(cap)
         self._pe = np.zeros((cap, 3))
@@ -185,8 +183,7 @@ class CalibrationEstimator:
             return
         v_e, w_e = flange_velocity(self._t, self._pe, self._Re, m, self.p.velocity_window // 2)
         if self.phase in ("ep1", "ep2") and self._normal is not None:
-            v = v_e + (self._rng.normal(0, self._vel_noise, 3) if self._vel_noise else 0.0)
-            n = self._normal.update(v)
+            n = self._normal.update(v_e)
             self.normal_trace.t.append(self._t[m])
             self.normal_trace.phase.append(self.phase)
             self.normal_trace.value.append(n.copy())
@@ -195,8 +192,6 @@ class CalibrationEstimator:
                                         self.p.derivative_window // 2)
             c3 = np.array([c[0], c[1], self._c[m, 2]])
             y = regressor_target(self.R_es, c3, np.append(c_dot, 0.0), v_e, w_e)
-            if self._vel_noise:
-                y = y + self._rng.normal(0, self._vel_noise, 3)
             r = self._trans.update(w_e, y)
             self.r_es = r.copy()
             self.translation_trace.t.append(self._t[m])

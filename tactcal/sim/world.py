@@ -43,6 +43,16 @@ from tactcal.tactile import taxel_centres
 
 NOISE_MODELS = ("none", "paper", "realistic", "harsh")  # and harsh:EFFECT,... (sim.harsh)
 HISTORY_STEPS = 16  # arm states kept for a frame sampled before it arrives (latency)
+# the default estimators.velocity_window (10) takes its least-squares slope over 5 samples
+# each side: white position noise sigma_p gives slope noise sigma_p / (dt sqrt(sum i^2))
+PAPER_SLOPE_HALF = 5
+
+
+def flange_position_sigma(velocity_sigma_m_s: float, cycle_s: float,
+                          half: int = PAPER_SLOPE_HALF) -> float:
+    """The white flange-position noise (m) whose least-squares slope over ``2 half + 1``
+    samples ``cycle_s`` apart has a standard deviation of ``velocity_sigma_m_s``."""
+    return velocity_sigma_m_s * cycle_s * float(np.sqrt(2 * sum(i * i for i in range(1, half + 1))))
 
 
 @dataclass(frozen=True)
@@ -57,9 +67,10 @@ class NoiseModel:
     tremor_m_s: float  # hand tremor during teach-in
     tilt_max_rad: float  # how far off the normal the person pushes
     harsh: bool = False  # and the effects of tactcal.sim.harsh
-    # the paper's model: white noise on the flange velocity the online estimators use (Table I).
-    # It is added where the estimators take that velocity (CalibrationEstimator), since no noise
-    # on the joints reproduces it; the run API hands it over (tactcal.run.estimator_noise)
+    # the paper's model (Table I): N(0, this) on the flange velocity the online estimators
+    # take. Made as hardware would make it: white noise on the measured flange position
+    # (through the joints), of the size that gives this velocity noise over the estimators'
+    # slope window (PAPER_SLOPE_HALF samples each side of one tick)
     velocity_sigma_m_s: float = 0.0
 
 
@@ -117,6 +128,9 @@ class SimWorld:
             self.tip_radius = self.harsh.tip_radius_m
             slip = self.harsh.slip
         self.grasp = Grasp(e_T_s, slip)
+        # the paper's velocity noise, as position noise on the flange; a stream of its own
+        self._flange_sigma = flange_position_sigma(self.noise.velocity_sigma_m_s, robot.cycle_s)
+        self._flange_rng = np.random.default_rng([seed, 4])
         self.q = np.array(robot.home_q, float)
         self._q_cmd = self.q.copy()
         self.mode = ControlMode.MONITOR
@@ -183,7 +197,13 @@ class SimWorld:
 
     def measured_q(self) -> np.ndarray:
         s = self.noise.encoder_sigma
-        return self.q + (self.rng.normal(0.0, s, self.n_joints) if s > 0 else 0.0)
+        q = self.q + (self.rng.normal(0.0, s, self.n_joints) if s > 0 else 0.0)
+        if self._flange_sigma > 0:  # joints that put the flange off by a white N(0, sigma) shift
+            _, J = self.arm.fk_jacobian(q)
+            shift = np.concatenate([self._flange_rng.normal(0.0, self._flange_sigma, 3),
+                                    np.zeros(3)])
+            q = q + np.linalg.lstsq(J, shift, rcond=None)[0]
+        return q
 
     def step(self, dt: float) -> None:
         q0 = self.q
