@@ -53,7 +53,7 @@ def test_a_paper_noise_recording_reestimates_to_its_frame_from_the_recorded_join
     """The noise is in the recorded joints: offline re-estimation needs no seed to redo it."""
     from _verify_helpers import run_cli
 
-    from tactcal.session import open_session
+    from tactcal.recording import open_session
     from tactcal.toolframe import load
 
     code, _, err = run_cli(["calibrate", "--sim", "--sim-noise", "paper", "--seed", "1",
