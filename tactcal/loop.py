@@ -296,6 +296,6 @@ class TickLoop:
         self.robot.command(q_out)
         self.rec.tick(state, frame, q, phase)
         self.ticks += 1
-        if not self._rec_failed and getattr(self.rec, "failure", None):
+        if not self._rec_failed and self.rec.failure:
             self._rec_failed = True  # a full disk costs the recording, not the run
             self._warn(f"the recording stopped ({self.rec.failure}); the run goes on without it")

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
 
 class Recorder(Protocol):
     path: str | None
+    failure: str | None  # why the recording stopped during the run (a full disk), else None
 
     def metadata(self, meta: dict) -> None:
         """The run's metadata: profiles as loaded, version, CLI arguments, seed and noise."""
@@ -72,6 +73,7 @@ class NullRecorder:
     """Records nothing (tests, benchmarks)."""
 
     path: str | None = None
+    failure: str | None = None
 
     def metadata(self, meta: dict) -> None:
         pass
