@@ -192,3 +192,14 @@ def test_bench_loop_reports_tick_times_and_answers_on_time() -> None:
     assert live["krc_sent"] > 0 and 0.0 <= live["on_time_share_krc"] <= 1.0
     assert live["krc_errors"] == [] and isinstance(live["ended"], str)
     assert live["ok"] is (not live["ended"] and live["on_time_share_krc"] >= 0.999)
+
+
+def test_doctor_prints_its_report_on_stderr_and_only_json_on_stdout(monkeypatch, capsys) -> None:
+    from conftest import run_cli
+
+    code, out, err = run_cli(monkeypatch, capsys, "doctor", "--robot", "sim://",
+                             "--duration", "0.2")
+    assert code == 0 and out == "" and "link:" in err
+    code, out, _ = run_cli(monkeypatch, capsys, "doctor", "--robot", "sim://", "--duration",
+                           "0.2", "--json")
+    assert code == 0 and json.loads(out)["healthy"] is True

@@ -74,7 +74,7 @@ def doctor(
 
 
 def _print(report: dict) -> None:
-    out = Console(highlight=False)
+    out = Console(stderr=True, highlight=False)  # messages on stderr; --json on stdout
     r = report.get("robot")
     if r is not None:
         t = Table(title=f"robot {r['url']}", show_header=False)

@@ -79,7 +79,7 @@ def watch_sensor(url: str, ctx: DeviceContext | None = None, frames: int = 0,
     """
     ctx = sensor_context(url, ctx)
     profile = ctx.sensor_profile
-    console = console or Console()
+    console = console or Console(stderr=True)  # messages on stderr
     extractor = FeatureExtractor(profile)
     sensor = open_sensor(url, ctx)
     shown = 0
