@@ -163,3 +163,22 @@ def test_panda_without_its_extra_is_a_clear_error(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
     with pytest.raises(ProfileError, match=r"pip install 'tactcal\[panda\]'"):
         load_robot("panda").urdf_path()
+
+
+def test_every_package_of_the_source_tree_is_installed() -> None:
+    """An editable install finds every directory; ``pip install .`` ships only the packages
+    pyproject.toml lists (tactcal.health was missing once: doctor died at import)."""
+    root = Path(__file__).resolve().parent.parent
+    text = (root / "pyproject.toml").read_text()
+    listed = set(text.split("packages = [", 1)[1].split("]", 1)[0].replace('"', "").replace(
+        ",", " ").split())
+    dirs = {"tactcal": root / "tactcal", "tactcal.drivers": root / "drivers",
+            "tactcal.profiles": root / "profiles"}
+    found = set()
+    for name, base in dirs.items():
+        for init in base.rglob("__init__.py"):
+            rel = init.parent.relative_to(base)
+            if any(part.startswith(".") or part == "__pycache__" for part in rel.parts):
+                continue
+            found.add(".".join([name, *rel.parts]))
+    assert found - listed == set(), "add these to [tool.setuptools] packages"
