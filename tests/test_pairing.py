@@ -189,7 +189,12 @@ def test_late_frames_calibrate_as_well_and_replay_identically(profiles, tmp_path
     from tactcal.reestimate import reestimate
     from tactcal.sim.world import SimWorld
 
-    rp, sp, pp = profiles
+    from tactcal.profile import load_procedure
+
+    rp, sp, _ = profiles
+    # the paper's full sequence: on its 90 s of data the thresholds tell right pairing from a
+    # tick's own pose (0.1 deg); a 30 s default run's own spread reaches 0.03 deg
+    pp = load_procedure("paper")
     world = SimWorld(rp, sp, seed=1, noise="realistic")
     path = tmp_path / "late.mcap"
     rec = McapRecorder(path, joint_names=rp.joints, flange_pose=ArmModel(rp).fk)
