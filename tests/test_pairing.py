@@ -185,11 +185,10 @@ def test_late_frames_calibrate_as_well_and_replay_identically(profiles, tmp_path
     from tactcal.drivers.sim import SimRobot, SimSensor
     from tactcal.kinematics import ArmModel
     from tactcal.procedure import Calibration
+    from tactcal.profile import load_procedure
     from tactcal.recording import McapRecorder
     from tactcal.reestimate import reestimate
     from tactcal.sim.world import SimWorld
-
-    from tactcal.profile import load_procedure
 
     rp, sp, _ = profiles
     # the paper's full sequence: on its 90 s of data the thresholds tell right pairing from a
