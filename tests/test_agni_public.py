@@ -154,7 +154,7 @@ def test_watch_shows_the_pressed_taxel_at_its_place(public_module_process, lenie
     res = _tactcal("doctor", "--sensor", url, "--watch", "--frames", "2",
                    "--sensor-profile", lenient_profile, env={"COLUMNS": "120"})
     assert res.returncode == 0, res.stderr
-    views = res.stdout.split("seen from outside the pad")
+    views = res.stderr.split("seen from outside the pad")  # a view for a person: stderr
     assert len(views) == 3  # two views, then nothing more
     last = views[-1]
     assert f"nearest taxel row {PRESS[0]}, column {PRESS[1]} (marked)" in last

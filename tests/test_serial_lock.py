@@ -106,9 +106,9 @@ def test_doctor_during_a_run_is_told_who_has_the_port(emu, lock_dir, monkeypatch
     run = _sensor(emu.url)
     run.open()  # the calibration's driver
     try:
-        code, out, _ = run_cli(monkeypatch, capsys, "doctor", "--sensor", emu.url,
+        code, _, err = run_cli(monkeypatch, capsys, "doctor", "--sensor", emu.url,
                                "--duration", "0.5")
-        assert code == 1 and "problem" in out and "in use" in out  # the table says why
+        assert code == 1 and "problem" in err and "in use" in err  # the table says why
         code, out, _ = run_cli(monkeypatch, capsys, "doctor", "--sensor", emu.url,
                                "--duration", "0.5", "--json")
         problems = json.loads(out)["sensor"]["problems"]
