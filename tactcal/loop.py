@@ -178,7 +178,11 @@ class TickLoop:
         self._record_state(mode.value, state)
         self._mode = mode
         self._state = state
-        self.servo.reset(state.q)
+        # from what the robot holds, not where it is: under load a joint-impedance arm sits
+        # off its set-point (and encoders are noisy), so the measured joints as the first
+        # command would be a step, which the acceleration bounds turn into ringing
+        q0 = state.q_cmd if np.all(np.isfinite(state.q_cmd)) else state.q
+        self.servo.reset(q0)
 
     def _record_state(self, what: str, state: RobotState) -> None:
         """A state the robot gave outside a tick: replay hands it back at this place."""

@@ -54,7 +54,7 @@ class TactileServo:
         self._twist = np.zeros(6)
 
     def reset(self, q: np.ndarray) -> None:
-        """Start from the measured position (no jump), at rest."""
+        """Start from ``q``, at rest: the position the robot holds (no jump)."""
         self.q_cmd = np.array(q, float)
         self.dq = np.zeros(self.arm.n)
         if self.q_rest is None:

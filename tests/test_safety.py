@@ -108,3 +108,49 @@ def test_contact_before_start_is_refused(profiles):
     msg, world, _ = run(profiles, world_hook=tip_on_pad)
     assert "baseline" in msg and "lift the tool" in msg
     assert world.mode is ControlMode.MONITOR
+
+
+class SaggingRobot(SimRobot):
+    """An arm in joint impedance under load: it sits 1 mrad per joint off the set-point it
+    holds (the measured joints are not the command)."""
+
+    SAG = 1e-3
+
+    def __init__(self, *a, **k) -> None:
+        super().__init__(*a, **k)
+        self.commands: list[np.ndarray] = []
+        self.held_at_switch: np.ndarray | None = None
+
+    def _state(self):
+        st = super()._state()
+        return dataclasses.replace(st, q=st.q + self.SAG)
+
+    def set_mode(self, mode):
+        st = super().set_mode(mode)
+        if mode is ControlMode.POSITION and self.held_at_switch is None:
+            self.held_at_switch = st.q_cmd.copy()
+        return st
+
+    def command(self, q):
+        if self.world.mode is ControlMode.POSITION:
+            self.commands.append(np.array(q, float))
+        super().command(q)
+
+
+def test_position_control_starts_from_what_the_arm_holds_not_where_it_sags(profiles):
+    """Leaving teach-in, the servo's first command continues the set-point the robot holds;
+    the measured joints as the first command would be a step of the arm's sag."""
+    rp, sp, pp = profiles
+    world = SimWorld(rp, sp, seed=1, noise="realistic")
+    robot = SaggingRobot(world, rp, 0.004)
+    cal = Calibration(robot, SimSensor(world, sp), rp, sp, pp)
+    cal._open()
+    cal._set_mode(ControlMode.GRAVITY)
+    from tactcal.primitives import Hold, TeachIn
+
+    cal._run(TeachIn(pp.teach_in.timeout_s))
+    cal._set_mode(ControlMode.POSITION)
+    cal._run(Hold(0.02))
+    first = robot.commands[0]
+    assert np.max(np.abs(first - robot.held_at_switch)) < 1e-4  # a servo step, no more
+    assert np.max(np.abs(first - (robot.held_at_switch + SaggingRobot.SAG))) > 5e-4
