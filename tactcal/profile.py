@@ -256,7 +256,7 @@ class EP1Params(_Strict):
 
 
 class EP2Params(_Strict):
-    speed_m_s: float = Field(0.02, gt=0.0, le=0.05)
+    speed_m_s: float = Field(0.03, gt=0.0, le=0.05)
     corners_taxel: list[tuple[float, float]] = Field(
         default=[(7.5, 7.5), (3, 3), (3, 12.5), (12.5, 12.5), (12.5, 3), (3, 3)], min_length=2
     )
@@ -266,12 +266,12 @@ class EP2Params(_Strict):
 
 
 class EP3Params(_Strict):
-    amplitude_rad_s: float = Field(0.15, gt=0.0, le=0.5)
+    amplitude_rad_s: float = Field(0.22, gt=0.0, le=0.5)
     # a short period makes the sinusoid's angular acceleration (amplitude x 2 pi / period) jerk
-    period_s: float = Field(5.0, ge=1.0, le=60.0)
-    cycles_per_axis: int = Field(2, ge=1, le=20, description="at most, with explore.enabled")
+    period_s: float = Field(4.0, ge=1.0, le=60.0)
+    cycles_per_axis: int = Field(3, ge=1, le=20, description="at most, with explore.enabled")
     axes: list[Literal["x", "y", "z"]] = Field(default=["x", "y", "z"], min_length=1)
-    interleave: bool = Field(False, description="cycles in passes over the axes (x y z x y z); "
+    interleave: bool = Field(True, description="cycles in passes over the axes (x y z x y z); "
                              "false: the paper's x x y y z z")
     k_contact: float = Field(6.0, ge=0.0, le=MAX_CONTACT_GAIN)
 
@@ -327,7 +327,7 @@ class ExploreParams(_Strict):
     # successive contact samples share their error (a centroid bias lasts while the contact
     # stays on a taxel): one sample per this time counts as independent
     correlation_s: float = Field(0.5, gt=0.0, le=10.0)
-    ep2_min_goals: int = Field(3, ge=1, description="EP2 reaches at least this many corners")
+    ep2_min_goals: int = Field(5, ge=1, description="EP2 reaches at least this many goals")
 
 
 class VerifyParams(_Strict):

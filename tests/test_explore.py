@@ -125,3 +125,11 @@ def test_a_roll_faster_than_the_arm_may_turn_is_refused_before_the_run():
     with pytest.raises(ProfileError, match="ep2.speed_m_s: 0.03 m/s is above the arm's "
                                            "max_linear_speed_m_s 0.02"):
         check_together(slow, load_sensor("myrmex16"), load_procedure("default"))
+
+
+def test_the_model_defaults_are_the_default_profile():
+    """A procedure file that leaves a key out gets the default profile's value, not the
+    paper's older one."""
+    from tactcal.profile import ProcedureProfile
+
+    assert load_procedure("default").model_dump() == ProcedureProfile(name="default").model_dump()
