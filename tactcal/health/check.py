@@ -26,3 +26,21 @@ class Check:
 def advice(checks: list[Check], status: Status) -> list[str]:
     """The advice of the checks with ``status``, in order (doctor's problems or warnings)."""
     return [c.advice for c in checks if c.status is status]
+
+
+class Judged:
+    """What a health result's ``checks`` say: a base of the robot's and the sensor's."""
+
+    checks: list[Check]
+
+    @property
+    def failed(self) -> bool:
+        return any(c.status is Status.FAIL for c in self.checks)
+
+    @property
+    def problems(self) -> list[str]:
+        return advice(self.checks, Status.FAIL)
+
+    @property
+    def warnings(self) -> list[str]:
+        return advice(self.checks, Status.WARN)

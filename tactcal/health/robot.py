@@ -14,7 +14,7 @@ import numpy as np
 
 from tactcal.devices import robot_stats
 from tactcal.errors import DeviceError, SafetyStop
-from tactcal.health.check import Check, Status, advice
+from tactcal.health.check import Check, Judged, Status
 from tactcal.profile import RobotProfile
 from tactcal.registry import DeviceContext, open_robot, split_url
 
@@ -23,7 +23,7 @@ QUALITY_EARNED_PACKETS = 100  # the link quality is earned over the first 100 pa
 
 
 @dataclass
-class RobotHealth:
+class RobotHealth(Judged):
     """What ``doctor --robot`` found; ``healthy`` when no check failed and packets came."""
 
     url: str
@@ -44,15 +44,7 @@ class RobotHealth:
 
     @property
     def healthy(self) -> bool:
-        return self.packets > 0 and not any(c.status is Status.FAIL for c in self.checks)
-
-    @property
-    def problems(self) -> list[str]:
-        return advice(self.checks, Status.FAIL)
-
-    @property
-    def warnings(self) -> list[str]:
-        return advice(self.checks, Status.WARN)
+        return self.packets > 0 and not self.failed
 
     def as_dict(self) -> dict:
         """The ``robot`` object of ``doctor --json``."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from tactcal.devices import Describes, HasBaseline, TactileSensor, sensor_stats
 from tactcal.errors import DeviceError, SafetyStop
-from tactcal.health.check import Check, Status, advice
+from tactcal.health.check import Check, Judged, Status, advice
 from tactcal.profile import SensorProfile, load_sensor
 from tactcal.registry import DeviceContext, open_sensor, split_url
 from tactcal.tactile import FeatureExtractor
@@ -65,7 +65,7 @@ class BaselineFigures:
 
 
 @dataclass
-class SensorHealth:
+class SensorHealth(Judged):
     """What ``doctor --sensor`` found; ``healthy`` when no check failed."""
 
     url: str
@@ -100,15 +100,7 @@ class SensorHealth:
 
     @property
     def healthy(self) -> bool:
-        return not any(c.status is Status.FAIL for c in self.checks)
-
-    @property
-    def problems(self) -> list[str]:
-        return advice(self.checks, Status.FAIL)
-
-    @property
-    def warnings(self) -> list[str]:
-        return advice(self.checks, Status.WARN)
+        return not self.failed
 
     def as_dict(self) -> dict:
         """The ``sensor`` object of ``doctor --json``."""
