@@ -121,30 +121,46 @@ class Calibration(TickLoop):
             self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
                        f"to {self._targets[0] * 1000:.3f} mm"
                        f"{self._faulty_note()}; raise ep3.cycles_per_axis or ep3.amplitude_rad_s")
-        self._run_ep2()
+        self._run(self._ep2())
+        if self._explore:
+            self._rounds_while_the_rotation_is_short()
+        else:
+            self._rounds_until_the_rotation_settles()
+        self._run(Retreat())
+        self._set_mode(ControlMode.MONITOR)
+
+    def _round(self, *primitives: Primitive) -> None:
+        before = self.est.R_es.copy()
+        for prim in primitives:
+            self._run(prim)
+        self.phases.append({"phase": "round",
+                            "rotation_change_rad": rotation_angle(before, self.est.R_es)})
+
+    def _rounds_until_the_rotation_settles(self) -> None:
+        """The paper: goto, EP1 (its online angle with the new normal) and EP2 again, until the
+        online rotation changes by less than ``estimators.settle_rad``."""
+        pp = self.pp
         half = self.sp.size_m[0] / 2.0 - pp.ep1.border_m - pp.ep1.start_offset_m
         for _ in range(1, pp.estimators.max_rounds):
-            if self._explore and self._rotation_known():
-                break  # the slides so far pin the rotation: another round adds nothing needed
-            before = self.est.R_es.copy()
-            if not self._explore:  # the paper: EP1 again, its online angle with the new normal
-                self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
-                self._run(EP1(pp.ep1, self.sp))
-            self._run_ep2()  # the slides the rotation still needs
-            change = rotation_angle(before, self.est.R_es)
-            self.phases.append({"phase": "round", "rotation_change_rad": change})
-            if not self._explore and change < pp.estimators.settle_rad:
-                break
-        else:
-            if pp.estimators.max_rounds > 1 and not self._explore:
-                self._warn("the rotation estimate had not settled after "
-                           f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
-        if self._explore and not self._rotation_known():
+            self._goto(np.array([half, 0.0]))  # EP1 then slides the contact towards -x
+            self._round(EP1(pp.ep1, self.sp), self._ep2())
+            if self.phases[-1]["rotation_change_rad"] < pp.estimators.settle_rad:
+                return
+        if pp.estimators.max_rounds > 1:
+            self._warn("the rotation estimate had not settled after "
+                       f"{pp.estimators.max_rounds} rounds; the batch refinement decides")
+
+    def _rounds_while_the_rotation_is_short(self) -> None:
+        """EP2 again (the slides the rotation needs) only while the data do not pin it."""
+        pp = self.pp
+        for _ in range(1, pp.estimators.max_rounds):
+            if self._rotation_known():
+                return
+            self._round(self._ep2())
+        if not self._rotation_known():
             self._warn(f"after {pp.estimators.max_rounds} rounds the slides still do not pin the "
                        f"rotation to {np.degrees(self._targets[1]):.3f} deg"
                        f"{self._faulty_note()}; raise estimators.max_rounds")
-        self._run(Retreat())
-        self._set_mode(ControlMode.MONITOR)
 
     # ------------------------------------------------------------------ when to stop exploring
 
@@ -152,9 +168,9 @@ class Calibration(TickLoop):
     def _explore(self) -> bool:
         return self.pp.explore.enabled
 
-    def _run_ep2(self) -> None:
-        self._run(EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
-                      self.pp.explore.ep2_min_goals))
+    def _ep2(self) -> EP2:
+        return EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
+                   self.pp.explore.ep2_min_goals)
 
     @property
     def _targets(self) -> tuple[float, float]:

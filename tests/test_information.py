@@ -77,3 +77,13 @@ def test_contacts_near_a_faulty_taxel_are_taken_out_as_the_batch_leaves_them_out
             clear.add(Re, ci, np.eye(3), 1e-4, spacing_s=0.5, spacing_m=0.0)
     assert np.allclose(every.information(bad, 0.01), clear.information())
     assert every.rotation_std(bad, 0.01) > every.rotation_std()
+
+
+def test_both_worst_sigmas_come_from_one_sum_as_from_the_queries_one_by_one():
+    R_e, c = _samples(120, seed=5)
+    mon = InformationMonitor(0.5, 0.005)
+    for Re, ci in zip(R_e, c, strict=True):
+        mon.add(Re, ci, np.eye(3), 1e-4, spacing_s=0.5, spacing_m=0.0)
+    bad = np.array([[0.0, 0.0]])
+    assert mon.pinned(bad, 0.01) == (mon.translation_std(None, bad, 0.01),
+                                     mon.rotation_std(bad, 0.01))

@@ -350,6 +350,8 @@ def bench_accuracy(
 ) -> None:
     """Accuracy and robot time over many simulated seeds, with the paper's Table I beside ours."""
     from tactcal import run
+
+    run.load_setup(profile, "myrmex16", procedure)  # a bad profile: one line, not N trials
     if sim_noise != "realistic":
         from tactcal.commands.common import check_noise
         from tactcal.errors import InputError
@@ -358,7 +360,6 @@ def bench_accuracy(
         if not sim_noise.startswith("harsh"):
             raise InputError(f"--sim-noise: '{sim_noise}': bench accuracy runs realistic or "
                              "harsh (harsh:EFFECT,...)")
-        run.load_setup(profile, "myrmex16", procedure)  # a bad profile: one line, not N trials
         harsh = run_trials(trials, sim_noise, profile, jobs, procedure)
         print_harsh(harsh, sim_noise)
         print_robot_times(harsh, f"{sim_noise} world")
@@ -371,7 +372,6 @@ def bench_accuracy(
                         "summary": summarize([r for r in harsh if not r["failed"]]),
                         "passed": passed})
         raise typer.Exit(0 if passed else 1)
-    run.load_setup(profile, "myrmex16", procedure)
     real = run_trials(trials, "realistic", profile, jobs, procedure)
     passed = realistic_table(real, trials)
     print_robot_times(real, f"realistic noise, procedure '{procedure}'")

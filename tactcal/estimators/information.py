@@ -7,7 +7,7 @@ Each contact sample constrains the tool through the batch refinement's point-con
     J_i = [ -R_e,i [R_es c_i]x ,  R_e,i ,  -I ]      (rotation, translation, tip centre)
 
 Its information ``J_i^T J_i / sigma_eff^2`` is summed with the tip's centre marginalised out
-(Schur complement; the tip block is ``N I``, so two running sums suffice). ``sigma_eff`` is
+(Schur complement; the tip block is the summed weight times ``I``). ``sigma_eff`` is
 the per-sample error the batch's noise model predicts (the centroid's bias in the pad's
 plane, the foam depth's uncertainty along the normal), inflated because successive samples
 share their error: only one sample per ``correlation_s``, or per taxel pitch the contact
@@ -38,6 +38,13 @@ def plane_basis(axis: np.ndarray) -> np.ndarray:
     return np.column_stack([u, np.cross(a, u)])
 
 
+def _worst_std(info: np.ndarray, directions: np.ndarray) -> float:
+    """The largest 1-sigma an information block allows over the span of ``directions``."""
+    sub = directions.T @ info @ directions
+    lam = float(np.linalg.eigvalsh(0.5 * (sub + sub.T))[0])
+    return float(np.sqrt(1.0 / lam)) if lam > 1e-300 else float("inf")
+
+
 class InformationMonitor:
     """Running information of the six tool parameters (rotation 0:3, translation 3:6, both in
     the flange's axes) from the contact samples seen so far."""
@@ -45,13 +52,11 @@ class InformationMonitor:
     def __init__(self, correlation_s: float, correlation_m: float) -> None:
         self.correlation_s = correlation_s
         self.correlation_m = correlation_m
-        self._A = np.zeros((6, 6))  # sum of w J6^T J6
-        self._b = np.zeros((6, 3))  # sum of w J6^T (the tip columns are -I)
-        self._w = 0.0  # sum of w (the tip block is this times I)
-        # per sample, so that contacts near a taxel found faulty later can be taken out again
-        self._each_A = np.zeros((256, 6, 6))
-        self._each_b = np.zeros((256, 6, 3))
-        self._each_w = np.zeros(256)
+        # per sample (weighted J6^T J6, J6^T, weight, contact on the pad), summed when asked,
+        # so that contacts near a taxel found faulty later can be left out
+        self._A = np.zeros((256, 6, 6))
+        self._b = np.zeros((256, 6, 3))  # the tip's columns are -I
+        self._w = np.zeros(256)
         self._xy = np.zeros((256, 2))
         self.samples = 0
 
@@ -68,18 +73,10 @@ class InformationMonitor:
         share = max(spacing_s / self.correlation_s, spacing_m / self.correlation_m)
         w = min(1.0, share) / (sigma_m * sigma_m)
         k = self.samples
-        if k == len(self._each_w):
-            self._each_A = np.concatenate([self._each_A, np.zeros_like(self._each_A)])
-            self._each_b = np.concatenate([self._each_b, np.zeros_like(self._each_b)])
-            self._each_w = np.concatenate([self._each_w, np.zeros_like(self._each_w)])
-            self._xy = np.concatenate([self._xy, np.zeros_like(self._xy)])
-        self._each_A[k] = w * (J6.T @ J6)
-        self._each_b[k] = w * J6.T
-        self._each_w[k] = w
-        self._xy[k] = c_s[:2]
-        self._A += self._each_A[k]
-        self._b += self._each_b[k]
-        self._w += w
+        if k == len(self._w):
+            self._A, self._b, self._w, self._xy = (np.concatenate([a, np.zeros_like(a)])
+                                                   for a in (self._A, self._b, self._w, self._xy))
+        self._A[k], self._b[k], self._w[k], self._xy[k] = w * (J6.T @ J6), w * J6.T, w, c_s[:2]
         self.samples = k + 1
 
     def information(self, exclude_xy: np.ndarray | None = None,
@@ -87,27 +84,28 @@ class InformationMonitor:
         """6 x 6 information with the tip's centre marginalised out, without the contacts
         within ``radius_m`` of any of the points ``exclude_xy`` (K, 2) on the pad (the batch
         leaves those near a dead or hot taxel out)."""
-        A, b, w = self._A, self._b, self._w
+        n = self.samples
+        keep = np.ones(n, bool)
         if exclude_xy is not None and len(exclude_xy):
-            xy = self._xy[:self.samples]
-            d = np.linalg.norm(xy[:, None, :] - np.asarray(exclude_xy)[None], axis=2)
-            out = np.any(d <= radius_m, axis=1)
-            if out.any():
-                A = A - self._each_A[:self.samples][out].sum(axis=0)
-                b = b - self._each_b[:self.samples][out].sum(axis=0)
-                w = w - float(self._each_w[:self.samples][out].sum())
+            d = np.linalg.norm(self._xy[:n, None, :] - np.asarray(exclude_xy)[None], axis=2)
+            keep = ~np.any(d <= radius_m, axis=1)
+        w = float(self._w[:n][keep].sum())
         if w <= 0.0:
             return np.zeros((6, 6))
+        A, b = self._A[:n][keep].sum(axis=0), self._b[:n][keep].sum(axis=0)
         return A - b @ b.T / w
 
     def std_in(self, block: slice, directions: np.ndarray, exclude_xy: np.ndarray | None = None,
                radius_m: float = 0.0) -> float:
         """The largest 1-sigma over the span of ``directions`` (3, k) within ``block``
         (rotation ``slice(0, 3)`` or translation ``slice(3, 6)``), the other block known."""
-        info = self.information(exclude_xy, radius_m)[block, block]
-        sub = directions.T @ info @ directions
-        lam = float(np.linalg.eigvalsh(0.5 * (sub + sub.T))[0])
-        return float(np.sqrt(1.0 / lam)) if lam > 1e-300 else float("inf")
+        return _worst_std(self.information(exclude_xy, radius_m)[block, block], directions)
+
+    def pinned(self, exclude_xy: np.ndarray | None = None,
+               radius_m: float = 0.0) -> tuple[float, float]:
+        """(translation m, rotation rad): the worst 1-sigma of each, from one sum."""
+        info = self.information(exclude_xy, radius_m)
+        return _worst_std(info[3:, 3:], np.eye(3)), _worst_std(info[:3, :3], np.eye(3))
 
     def translation_std(self, roll_axis: np.ndarray | None = None,
                         exclude_xy: np.ndarray | None = None, radius_m: float = 0.0) -> float:

@@ -323,8 +323,7 @@ class CalibrationEstimator:
         leave out near the ``faulty`` taxels found so far."""
         xy = self.faulty_xy(faulty)
         radius = EXCLUDE_PITCHES * self.sensor.pitch_m
-        return (self.information.translation_std(None, xy, radius),
-                self.information.rotation_std(xy, radius))
+        return self.information.pinned(xy, radius)
 
     def contact_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(p_e, R_e, c, phase) of every in-contact sample well inside the pad."""
