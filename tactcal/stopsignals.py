@@ -99,11 +99,16 @@ def poll() -> None:
 
 def stop_in(exc: BaseException) -> StopRequest | None:
     """The stop request an error was raised from, if any (a handler's exception that C code
-    wrapped into another one)."""
+    wrapped into another one). Not through one of our own errors: an error raised while
+    one of those was handled (a safe stop's clean-up failing) is that error, not the stop."""
+    from tactcal.errors import TactcalError
+
     seen: set[int] = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, StopRequest):
             return exc
+        if isinstance(exc, TactcalError):
+            return None
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
     return None
@@ -126,7 +131,10 @@ class deferred:  # used as a plain block, like contextlib's
         if h is None:
             return
         h.deferring = self._was
-        if exc_type is None and not self._was and h.first is not None and not h.raised:
+        # an error already on its way out (this block sits in a ``finally``, the run's close
+        # after a safety stop) is the message to see: raising now would replace it
+        ending = exc_type is not None or sys.exc_info()[0] is not None
+        if not ending and not self._was and h.first is not None and not h.raised:
             h.raised = True
             raise StopRequest(h.first)
 

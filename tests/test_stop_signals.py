@@ -220,6 +220,40 @@ def test_an_error_inside_a_deferred_block_is_not_replaced_by_the_signal():
             raise RuntimeError("the fault")
 
 
+def test_a_fault_on_its_way_out_is_not_replaced_by_the_close_after_it():
+    """A signal noted while driving, then a fault before the next tick's poll: the close that
+    follows (a deferred block in a ``finally``) must not turn the fault into the stop."""
+    from tactcal.errors import SafetyStop
+    from tactcal.stopsignals import deferred, stop_on_signals
+
+    closed = []
+    with pytest.raises(SafetyStop, match="over-force"), stop_on_signals():
+        try:
+            with deferred():
+                signal.raise_signal(signal.SIGINT)
+                raise SafetyStop("over-force: 6 N")
+        finally:
+            with deferred():  # close_run
+                closed.append(True)
+    assert closed
+
+
+def test_a_failing_clean_up_after_a_stop_is_not_reported_as_the_stop():
+    from tactcal.errors import Interrupted
+    from tactcal.stopsignals import StopRequest, stop_in
+
+    try:
+        try:
+            try:
+                raise StopRequest(signal.SIGINT)
+            except StopRequest:
+                raise Interrupted("interrupted: the arm holds", 130) from None
+        finally:
+            raise OSError("the clean-up broke")
+    except OSError as exc:
+        assert stop_in(exc) is None  # a bug to show, not a stop to report
+
+
 def test_inside_the_loop_a_signal_waits_for_the_next_tick():
     """No exception at a random point while the arm is driven: poll() raises it."""
     from tactcal.stopsignals import StopRequest, deferred, poll, stop_on_signals
