@@ -918,3 +918,28 @@ def test_while_the_krc_reports_t1_every_command_stays_under_t1s_limits() -> None
             r.robot.set_mode(ControlMode.MONITOR)
         finally:
             r.close()
+
+
+def test_a_command_the_set_point_cannot_reach_in_one_cycle_is_reached_without_overshoot(
+        rig: Rig) -> None:
+    """After the entry's hold, or over T1's speed, the caller's command runs ahead of the
+    set-point. Bounding each step alone demands the whole gap in one cycle and overshoots
+    by v^2 / 2a, again and again: a 0.01 rad step alone overshot by 80 % and rang, and in a force servo the
+    ringing grew into an over-force stop. The set-point brakes in time instead."""
+    robot = rig.robot
+    robot.open()
+    st = robot.set_mode(ControlMode.POSITION)
+    start = st.q_cmd.copy()
+    step = np.array([0.0, 0.01, 0.0, -0.03, 0.0, 0.005, 0.0])  # the last over T1's 0.2 rad/s
+    held = []
+    for _ in range(int(1.5 / CYCLE)):
+        st = robot.read()
+        robot.command(start + step)
+        held.append(st.q_cmd - start)
+    held = np.array(held)
+    moving = step != 0
+    overshoot = (held[:, moving] / step[moving]).max(axis=0)
+    assert overshoot.max() < 1.005, overshoot  # before: 1.3
+    assert np.abs(held[-1] - step).max() < 1e-5  # there, and still
+    robot.set_mode(ControlMode.MONITOR)
+    _assert_clean(rig.krc)

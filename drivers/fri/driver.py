@@ -61,6 +61,7 @@ _RING = 4096  # samples kept for the latency / cycle statistics
 _RESYNC_STALE = 20  # this many "stale" packets in a row: the KRC restarted, follow it
 _HOLD_S = 0.1  # a safe stop holds this long before asking for monitor mode
 _SETTLE_S = 0.1  # and answers this long in monitor mode so the KRL program sees request 0
+_CATCH_UP_SHARE = 0.5  # of the acceleration limit, for closing a gap to a moving goal
 SWITCH_INTERVAL_S = 0.0005  # interpreter-lock switch interval while the driver is open
 _CONVERGE_TOL = 2e-4  # rad: gravity -> position waits until the command is on the arm (at
 # the tool, 2 mrad is over a millimetre, several newtons into 0.3 mm/N foam; encoders: ~2e-5)
@@ -194,6 +195,7 @@ class FriRobot:
         self._stiffness = 0.0  # sent now (rises towards _stiffness_goal, falls at once)
         self._stiffness_goal = 0.0
         self._q_msr_prev: np.ndarray | None = None  # the guided arm's last measurement
+        self._goal_prev: np.ndarray | None = None  # the caller's last POSITION command
         self._set_stiffness(float(profile.fri.stiffness_nm_rad), float(profile.fri.damping))
         # the current measurement
         self._state: RobotState | None = None
@@ -539,11 +541,14 @@ class FriRobot:
         if not commanded:
             self._q_out[:] = st.q_cmd
             self._dq_out[:] = 0.0
+            self._goal_prev = None
         else:
             if self._entry and self._entry_seq is not None and (
                     self._refl_seq == self._entry_seq
                     or wire.seq_newer(self._refl_seq, self._entry_seq)):
                 self._entry = False  # the KRC has taken its own command from us
+            if self._entry or self._mode == ControlMode.GRAVITY:
+                self._goal_prev = None  # a caller's command is not followed here
             if self._entry:
                 target = self._q_out  # the first command is the KRC's own: no jump, ever
                 if self._entry_seq is None:
@@ -554,13 +559,23 @@ class FriRobot:
                 target = self._follow(st.q)
             elif q is None:
                 target = self._q_out  # hold the last command
+                self._goal_prev = None
             elif self._leaving:
                 target = self._approach(np.asarray(q, float), self._command_limits())
             else:
-                target = np.asarray(q, float)
-                if target.shape != (self.n_joints,) or not np.isfinite(target).all():
+                goal = np.asarray(q, float)
+                if goal.shape != (self.n_joints,) or not np.isfinite(goal).all():
                     target = self._q_out  # a malformed command is not sent: hold
+                    self._goal_prev = None
                     self.counts["cut"] += 1
+                else:
+                    # the caller's command, reached without overshoot where it is not on
+                    # the set-point (after the entry's hold, over T1's speed): bounding the
+                    # step alone would demand the whole gap in one cycle and overshoot by
+                    # v^2 / 2a, again and again (a 0.01 rad step rang for seconds)
+                    prev = self._goal_prev if self._goal_prev is not None else goal
+                    target = self._track(goal, prev, self._command_limits())
+                    self._goal_prev = goal.copy()
             q_next, dq, cut = bound_command(target, self._q_out, self._dq_out, self.cycle_s,
                                             self._command_limits())
             self._q_out[:] = q_next
@@ -580,19 +595,24 @@ class FriRobot:
         return self.limits
 
     def _follow(self, q_msr: np.ndarray) -> np.ndarray:
-        """The next set-point after a guided arm: its own speed plus a catch-up that can
-        brake within the remaining lag (T1 limits), so a steadily moving hand is
-        followed without a standing lag."""
-        lim = self.guide_limits
+        """The next set-point after a guided arm (T1 limits)."""
         prev = self._q_msr_prev if self._q_msr_prev is not None else q_msr
-        v_arm = np.clip((q_msr - prev) / self.cycle_s, -lim.v_max, lim.v_max)
         self._q_msr_prev = q_msr.copy()
-        e = q_msr - self._q_out
-        v = v_arm + np.sign(e) * np.sqrt(2.0 * lim.a_max * np.abs(e))
+        return self._track(q_msr, prev, self.guide_limits)
+
+    def _track(self, goal: np.ndarray, goal_prev: np.ndarray, lim: JointLimits) -> np.ndarray:
+        """The next set-point after a moving ``goal``: the goal's own speed plus a catch-up
+        that can brake within the remaining gap, so a goal that moves within ``lim`` is
+        followed exactly once reached, and a gap closes without overshoot."""
+        v_goal = np.clip((goal - goal_prev) / self.cycle_s, -lim.v_max, lim.v_max)
+        moved = v_goal * self.cycle_s
+        e = goal - (self._q_out + moved)  # the gap left after moving with the goal
+        # brakes at half the acceleration: the bound then never cuts the braking short (at the
+        # full value a 0.01 rad step overshot by 3 %), and the other half is the goal's own
+        v = v_goal + np.sign(e) * np.sqrt(2.0 * _CATCH_UP_SHARE * lim.a_max * np.abs(e))
         v = np.clip(v, -lim.v_max, lim.v_max)
         step = v * self.cycle_s
-        return self._q_out + np.where(np.abs(step - v_arm * self.cycle_s) > np.abs(e),
-                                      e + v_arm * self.cycle_s, step)
+        return self._q_out + np.where(np.abs(step - moved) > np.abs(e), e + moved, step)
 
     def _approach(self, goal: np.ndarray, lim: JointLimits | None = None) -> np.ndarray:
         """The next set-point towards ``goal`` that can still stop there (no overshoot).
