@@ -55,6 +55,11 @@ def flange_position_sigma(velocity_sigma_m_s: float, cycle_s: float,
     return velocity_sigma_m_s * cycle_s * float(np.sqrt(2 * sum(i * i for i in range(1, half + 1))))
 
 
+# a hand holding a tool on a contact, end-point stiffness: a relaxed human arm is some
+# 200-1000 N/m; the soft end, as a person lets the arm take over
+HAND_STIFFNESS_N_M = 300.0
+
+
 @dataclass(frozen=True)
 class NoiseModel:
     taxel_sigma: float  # taxel units, per frame
@@ -248,6 +253,14 @@ class SimWorld:
         force = self.contact_force()
         speed = 0.0 if force > 0.3 else min(0.02, 0.01 + 0.5 * self.time * 0.02)
         v = speed * self._push_dir + self._tremor
+        if force > 0.0:
+            # against the tip a hand is a spring, not a stage: along the pad's normal the tool
+            # moves by the hand's share of the stiffness in series with the foam's (a rigid
+            # hand pressed its tremor's millimetre into the foam: 3-6 N while the arm switched
+            # to position control over FRI)
+            n_g = (self._true_arm.fk(self.q) @ self.grasp.e_T_s)[:3, 2]
+            share = HAND_STIFFNESS_N_M * self.compliance / (1.0 + HAND_STIFFNESS_N_M * self.compliance)
+            v = v - (1.0 - share) * float(v @ n_g) * n_g
         dq = self.arm.ik_velocity(self.q, np.concatenate([v, np.zeros(3)]))
         self.q = np.clip(self.q + dq * dt, self.arm.limits.lower, self.arm.limits.upper)
 
