@@ -38,7 +38,7 @@ from tactcal.validity import check_frame
 __all__ = ["Calibration", "CalibrationResult", "QuietReporter", "Reporter", "PHASE_TEXT"]
 
 PHASE_TEXT = {
-    Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches",
+    Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches, then let go",
     Phase.SETTLE: "Settle: holding the contact force",
     Phase.EP1: "EP1: straight slide (rotation about the normal)",
     Phase.GOTO: "Moving the contact on the pad",

@@ -60,7 +60,7 @@ from tactcal.tactile import Contact, taxel_to_metres
 from tactcal.toolframe import ToolFrame, check_translation
 
 PHASE_TEXT = {
-    Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches",
+    Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches, then let go",
     Phase.SETTLE: "Settle: holding the contact force",
     Phase.GOTO: "Moving the contact to the pad's centre",
     Phase.PIVOT: "Pivot test: rotating the tool about the calibrated contact point",

@@ -47,6 +47,8 @@ class FaultySensor(SimSensor):
                 fr = dataclasses.replace(fr, host_time=fr.host_time - 1.0)
             if self.fault == "over-force":
                 fr = dataclasses.replace(fr, pressure=fr.pressure * 20)
+            if self.fault == "pressed-at-switch" and self.world.mode is ControlMode.POSITION:
+                fr = dataclasses.replace(fr, pressure=fr.pressure * 20)  # a hand still pressing
         return fr
 
 
@@ -85,6 +87,15 @@ def test_sensor_faults_stop_safely(profiles, fault, needle):
     msg, world, cal = run(profiles, sensor_fault=fault)
     assert needle in msg and "\n" not in msg
     assert_safe(world, cal)
+
+
+def test_over_force_says_whose_it_is(profiles):
+    """On the first ticks after teach-in the press is the person's (the hand still on the
+    arm); later it is the servo's or the setup's."""
+    msg, world, _ = run(profiles, sensor_fault="pressed-at-switch", after=0)
+    assert "over-force" in msg and "Let go of the arm" in msg and "servo gains" not in msg
+    msg, world, _ = run(profiles, sensor_fault="over-force")  # in EP1
+    assert "over-force" in msg and "servo gains" in msg and "Let go" not in msg
 
 
 def test_lost_contact_stops_safely(profiles):
