@@ -574,7 +574,9 @@ class FriRobot:
                     # step alone would demand the whole gap in one cycle and overshoot by
                     # v^2 / 2a, again and again (a 0.01 rad step rang for seconds)
                     prev = self._goal_prev if self._goal_prev is not None else goal
-                    target = self._track(goal, prev, self._command_limits())
+                    # the usual case: on the command (to rounding), nothing to catch up
+                    on_it = float(np.abs(self._q_out - prev).max()) < 1e-12
+                    target = goal if on_it else self._track(goal, prev, self._command_limits())
                     self._goal_prev = goal.copy()
             q_next, dq, cut = bound_command(target, self._q_out, self._dq_out, self.cycle_s,
                                             self._command_limits())
