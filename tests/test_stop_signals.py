@@ -39,6 +39,9 @@ class StoppedBySelf(Exception):
 
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # what `cmd &` in a script hands down
+    # SIGHUP as a terminal gives it, even under a test run started with nohup (which the run
+    # rightly keeps: test_handlers_replace_an_inherited_ignore_but_keep_nohup)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def _run_and_signal(args: list[str], cwd: Path, sig: int, mark: str,
