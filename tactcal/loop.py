@@ -98,7 +98,6 @@ class TickLoop:
         self.phases: list[dict] = []
         self.warnings: list[str] = []
         self._phase: Phase | None = None  # the primitive running (None: before the first)
-        self._after_teach_in = False  # it follows teach-in: the hand may still be on the arm
         self.ticks = 0
         self._t_last = 0.0
         self._moving_s = 0.0
@@ -186,6 +185,14 @@ class TickLoop:
         q0 = state.q_cmd if np.all(np.isfinite(state.q_cmd)) else state.q
         self.servo.reset(q0)
 
+    def _over_force_cause(self) -> str:
+        """What an over-force most likely was, and what to do: the settle right after
+        teach-in is where the arm takes over from the hand, so a press then is the person's."""
+        if self._phase is Phase.SETTLE and self.phases and self.phases[-1].get("phase") == Phase.TEACH_IN:
+            return (" on the arm's first ticks after teach-in: the tool was still pressed on by "
+                    "hand. Let go of the arm as soon as the pad touches the tip")
+        return ". Check the tip and the procedure's servo gains"
+
     def _record_state(self, what: str, state: RobotState) -> None:
         """A state the robot gave outside a tick: replay hands it back at this place."""
         self.rec.event(state.host_time, STATE_EVENT, what, state_record(state))
@@ -215,7 +222,6 @@ class TickLoop:
         self.out.phase(name, self.PHASE_TEXT.get(name, name))
         self.rec.event(self._t_last, "phase_start", name)
         self.observer.begin(name)
-        self._after_teach_in = self._phase is Phase.TEACH_IN
         self._phase = name
         t_start = self._t_last
         self._last_contact_t = t_start
@@ -268,13 +274,8 @@ class TickLoop:
                                  "cable and run `tactcal doctor --sensor URL`")
         contact = self.observer.contact(frame)
         if contact.found and contact.force_n > self.pp.servo.max_force_n:
-            # the arm takes over from the hand after teach-in: pressing then is the person's
-            what = (" on the arm's first ticks after teach-in: the tool was still pressed on by "
-                    "hand. Let go of the arm as soon as the pad touches the tip"
-                    if self._phase is Phase.SETTLE and self._after_teach_in
-                    else ". Check the tip and the procedure's servo gains")
             raise SafetyStop(f"over-force: {contact.force_n:.2f} N on the pad (limit "
-                             f"{self.pp.servo.max_force_n:.2f} N){what}")
+                             f"{self.pp.servo.max_force_n:.2f} N){self._over_force_cause()}")
         self._g_T_e, J = self.arm.fk_jacobian(state.q)
         self._g_T_e = self._g_T_e.copy()
         # the sink sees the contact with the flange pose of the instant the frame was sampled,

@@ -37,6 +37,8 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from tactcal.errors import TactcalError
+
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 _WHAT = {
@@ -101,8 +103,6 @@ def stop_in(exc: BaseException) -> StopRequest | None:
     """The stop request an error was raised from, if any (a handler's exception that C code
     wrapped into another one). Not through one of our own errors: an error raised while
     one of those was handled (a safe stop's clean-up failing) is that error, not the stop."""
-    from tactcal.errors import TactcalError
-
     seen: set[int] = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, StopRequest):

@@ -537,18 +537,17 @@ class FriRobot:
         KRC. ``None`` in POSITION mode holds the last command.
         """
         st = self._state
+        # the caller's last command counts only for the next answer that follows one
+        goal_prev, self._goal_prev = self._goal_prev, None
         commanded = self._in_cmd and self._fri_state == wire.STATE_CMD and self._power != 0
         if not commanded:
             self._q_out[:] = st.q_cmd
             self._dq_out[:] = 0.0
-            self._goal_prev = None
         else:
             if self._entry and self._entry_seq is not None and (
                     self._refl_seq == self._entry_seq
                     or wire.seq_newer(self._refl_seq, self._entry_seq)):
                 self._entry = False  # the KRC has taken its own command from us
-            if self._entry or self._mode == ControlMode.GRAVITY:
-                self._goal_prev = None  # a caller's command is not followed here
             if self._entry:
                 target = self._q_out  # the first command is the KRC's own: no jump, ever
                 if self._entry_seq is None:
@@ -559,21 +558,19 @@ class FriRobot:
                 target = self._follow(st.q)
             elif q is None:
                 target = self._q_out  # hold the last command
-                self._goal_prev = None
             elif self._leaving:
                 target = self._approach(np.asarray(q, float), self._command_limits())
             else:
                 goal = np.asarray(q, float)
                 if goal.shape != (self.n_joints,) or not np.isfinite(goal).all():
                     target = self._q_out  # a malformed command is not sent: hold
-                    self._goal_prev = None
                     self.counts["cut"] += 1
                 else:
                     # the caller's command, reached without overshoot where it is not on
                     # the set-point (after the entry's hold, over T1's speed): bounding the
                     # step alone would demand the whole gap in one cycle and overshoot by
                     # v^2 / 2a, again and again (a 0.01 rad step rang for seconds)
-                    prev = self._goal_prev if self._goal_prev is not None else goal
+                    prev = goal_prev if goal_prev is not None else goal
                     # the usual case: on the command (to rounding), nothing to catch up
                     on_it = float(np.abs(self._q_out - prev).max()) < 1e-12
                     target = goal if on_it else self._track(goal, prev, self._command_limits())

@@ -167,6 +167,9 @@ class SimWorld:
             1 + rng.uniform(-1, 1) * n.force_gain_error)
         self.blob_sigma = 0.004
         self._noise_scale: np.ndarray | None = None
+        # the hand's share of the tool's motion along the normal, in series with the foam
+        self._hand_share = (HAND_STIFFNESS_N_M * self.compliance
+                            / (1.0 + HAND_STIFFNESS_N_M * self.compliance))
         foam = FoamParams(self.compliance, self.blob_sigma)
         if self.harsh is not None:
             foam = replace(self.harsh.foam, compliance_m_per_n=self.compliance,
@@ -256,21 +259,24 @@ class SimWorld:
         if force > 0.0:
             # against the tip a hand is a spring, not a stage: along the pad's normal the tool
             # moves by the hand's share of the stiffness in series with the foam's (a rigid
-            # hand pressed its tremor's millimetre into the foam: 3-6 N while the arm switched
-            # to position control over FRI)
-            n_g = (self._true_arm.fk(self.q) @ self.grasp.e_T_s)[:3, 2]
-            share = HAND_STIFFNESS_N_M * self.compliance / (1.0 + HAND_STIFFNESS_N_M * self.compliance)
-            v = v - (1.0 - share) * float(v @ n_g) * n_g
+            # hand pressed its tremor's millimetre into the foam: 4-21 N within 1.5 s, and
+            # the arm switching to position control over FRI takes 0.5 s)
+            n_g = self._sensor_pose()[:3, 2]
+            v = v - (1.0 - self._hand_share) * float(v @ n_g) * n_g
         dq = self.arm.ik_velocity(self.q, np.concatenate([v, np.zeros(3)]))
         self.q = np.clip(self.q + dq * dt, self.arm.limits.lower, self.arm.limits.upper)
 
     # ------------------------------------------------------------------ the contact
 
+    def _sensor_pose(self, q: np.ndarray | None = None) -> np.ndarray:
+        """The pad's true pose (``g_T_s``) with the arm at ``q`` (default: its state) and the
+        tool where it is in the hand now."""
+        return self._true_arm.fk(self.q if q is None else q) @ self.grasp.e_T_s
+
     def tip_in_sensor(self, q: np.ndarray | None = None) -> np.ndarray:
         """The tip (a sphere's centre) in the sensor frame (truth), with the arm at ``q``
         (default: its state) and the tool where it is in the hand now."""
-        g_T_s = self._true_arm.fk(self.q if q is None else q) @ self.grasp.e_T_s
-        return (inv_T(g_T_s) @ np.append(self.tip, 1.0))[:3]
+        return (inv_T(self._sensor_pose(q)) @ np.append(self.tip, 1.0))[:3]
 
     def _depth(self, p: np.ndarray) -> float:
         """How deep the tip presses the foam with its centre at ``p`` (sensor frame), 0 off
