@@ -55,8 +55,10 @@ def flange_position_sigma(velocity_sigma_m_s: float, cycle_s: float,
     return velocity_sigma_m_s * cycle_s * float(np.sqrt(2 * sum(i * i for i in range(1, half + 1))))
 
 
-# a hand holding a tool on a contact, end-point stiffness: a relaxed human arm is some
-# 200-1000 N/m; the soft end, as a person lets the arm take over
+# a hand holding a tool on a contact, end-point stiffness. Postural measurements (a robot
+# displaces the held hand and reads the restoring force: Shadmehr and Mussa-Ivaldi 1993,
+# Krutky et al. 2009) give some hundreds of N/m for a relaxed arm; 300 is assumed, the soft
+# end, as a person lets the arm take over. No figure from those papers' tables was at hand.
 HAND_STIFFNESS_N_M = 300.0
 
 
