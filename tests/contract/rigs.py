@@ -8,7 +8,12 @@ simulated world, and open the family's driver on the URL the emulator gives.
 
 from __future__ import annotations
 
+import json
+import os
+import signal
+import subprocess
 import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -132,6 +137,83 @@ class EmulatedRobot:
                         known=self.known)
 
 
+class ChildCell:
+    """``tactcal sim cell --robot-only`` in a child process: the robot family's emulator as
+    another computer. For a family whose driver blocks the interpreter while it waits for the
+    robot (pylibfranka holds the lock in libfranka's receive), an emulator in the test's own
+    process would never be served."""
+
+    def __init__(self, family: str, robot_profile: str, settings: dict) -> None:
+        args = [sys.executable, "-c", "from tactcal.cli import main; main()", "sim", "cell",
+                "--robot-only", "--robot-family", family, "--profile", robot_profile,
+                "--seed", "3", "--sim-noise", "none", "--parent-pid", str(os.getpid())]
+        for key, value in settings.items():
+            args += ["--emulator-set", f"robot.{key}={value}"]
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        self.err: list[str] = []
+        threading.Thread(target=lambda: self.err.extend(self.proc.stderr), daemon=True).start()
+        line = self.proc.stdout.readline()
+        if not line:
+            self.proc.wait(timeout=30)
+            raise AssertionError(f"the {family} cell did not start: " + "".join(self.err))
+        self.url = json.loads(line)["robot_url"]
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        """Gone at once, as a pulled cable."""
+        if self.alive:
+            self.proc.kill()
+        self.proc.wait(timeout=30)
+
+    def stop(self) -> None:
+        if self.alive:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+class ChildCellRobot:
+    """A robot family's driver against its emulator in a child process (:class:`ChildCell`).
+    One cell serves the cases one after another (starting one takes seconds); the lost-link
+    case kills it and the next case starts another."""
+
+    cells: dict[str, ChildCell] = {}
+
+    def __init__(self, family: str, robot_profile: str, settings: dict | None = None,
+                 requires: tuple[str, ...] = (), url_options: str = "") -> None:
+        self.family, self.robot_profile, self.settings = family, robot_profile, settings or {}
+        self.requires, self.url_options = requires, url_options
+        self.__name__ = f"{family}-child-cell"
+
+    def cell(self) -> ChildCell:
+        cell = self.cells.get(self.family)
+        if cell is None or not cell.alive:
+            cell = self.cells[self.family] = ChildCell(self.family, self.robot_profile,
+                                                       self.settings)
+        return cell
+
+    def __call__(self, tmp_path: Path) -> RobotRig:
+        for module in self.requires:
+            pytest.importorskip(module)
+        cell = self.cell()
+        profile = load_robot(self.robot_profile)
+        robot = open_robot(cell.url + self.url_options, DeviceContext(profile,
+                                                                      load_sensor("myrmex16")))
+        return RobotRig(robot, profile, lose_link=cell.kill)
+
+    @classmethod
+    def stop_all(cls) -> None:
+        for cell in cls.cells.values():
+            cell.stop()
+        cls.cells.clear()
+
+
 def thirdparty_robot(tmp_path: Path) -> RobotRig:
     """The looparm family from outside the tree, installed through its entry point."""
     sys.path.insert(0, str(Path(__file__).parent / "thirdparty"))
@@ -156,6 +238,10 @@ ROBOT_RIGS = [
     replay_robot,
     thirdparty_robot,
     EmulatedRobot("fri", "lwr4plus", {"quality_misses": "60,90,95"}),
+    # libfranka's link judged over 2 s: a loaded machine stalls franky-sim's MuJoCo for longer
+    # than the driver's default 0.5 s
+    ChildCellRobot("franka", "fr3", requires=("pylibfranka", "franky_sim", "mujoco"),
+                   url_options="?link_timeout=2"),
 ]
 
 
@@ -219,6 +305,12 @@ def short_switch_interval_fixture():
     sys.setswitchinterval(0.0005)  # a driver's thread and an emulator's share one interpreter
     yield
     sys.setswitchinterval(old)
+
+
+@pytest.fixture(scope="session", autouse=True, name="child_cells")
+def child_cells_fixture():
+    yield
+    ChildCellRobot.stop_all()
 
 
 @pytest.fixture(params=ROBOT_RIGS, ids=rig_id, name="robot_rig")

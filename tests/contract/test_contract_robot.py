@@ -12,7 +12,13 @@ import time
 
 import numpy as np
 import pytest
-from rigs import RobotRig, finite, robot_rig_fixture, short_switch_interval_fixture  # noqa: F401
+from rigs import (  # noqa: F401
+    RobotRig,
+    child_cells_fixture,
+    finite,
+    robot_rig_fixture,
+    short_switch_interval_fixture,
+)
 
 from tactcal.devices import (
     ControlMode,
