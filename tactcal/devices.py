@@ -350,7 +350,9 @@ class Family:
     ``sensor_emulator``: ``start(world, profile, options) -> Emulator``. ``robot_checks`` /
     ``sensor_checks``: ``checks(stats, profile) -> list[Check]`` that doctor adds for a
     device of the family; ``robot_rows``: ``rows(stats) -> list[(label, text)]`` for doctor's
-    table. ``commands``: modules that add the family's own commands to ``tactcal sim`` and
+    table; ``sensor_rows``: ``rows(stats, config) -> list[(label, text)]`` likewise, from the
+    sensor's statistics and what it describes itself as (``config``: ``{}`` when it gave none).
+    ``commands``: modules that add the family's own commands to ``tactcal sim`` and
     ``tactcal bench`` when imported (the command line's part of a family: these alone may
     import ``tactcal.cli`` and ``tactcal.commands.common``). ``tool_exports``: a name ->
     ``export(frame, arg) -> str``, the calibrated frame in the family's own form (a
@@ -373,6 +375,7 @@ class Family:
     robot_checks: str = ""
     sensor_checks: str = ""
     robot_rows: str = ""
+    sensor_rows: str = ""
     commands: tuple[str, ...] = ()
     tool_exports: Mapping[str, str] = field(default_factory=dict)
 

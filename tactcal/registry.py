@@ -206,3 +206,9 @@ def doctor_rows(url: str, stats: dict) -> list[tuple[str, str]]:
     """The rows the robot family of ``url`` adds to doctor's table."""
     fam = family_of("robot", url)
     return list(load_ref(fam.robot_rows)(stats)) if fam and fam.robot_rows else []
+
+
+def sensor_doctor_rows(url: str, stats: dict, config: dict) -> list[tuple[str, str]]:
+    """The rows the sensor family of ``url`` adds to doctor's table."""
+    fam = family_of("sensor", url)
+    return list(load_ref(fam.sensor_rows)(stats, config)) if fam and fam.sensor_rows else []

@@ -348,7 +348,7 @@ def test_doctor_is_healthy_on_a_device_with_several_sensors_and_says_what_it_too
                   module_did=2) as emu2:
         r = sensor_health(emu2.url, 0.8, DeviceContext(sensor_profile=PROFILE))
     assert r["healthy"], r["problems"]
-    assert r["errors_total"] == 0 and r["other_board_frames"] > 0
+    assert r["errors_total"] == 0 and r["stats"]["other_board_frames"] > 0
     assert r["config"]["module_sensor_id"] == 2 and r["config"]["sensor_type_id"] is None
     x, y = r["contact"]["centroid_mm"]
     assert x == pytest.approx(6.0, abs=0.5) and y == pytest.approx(-4.0, abs=0.5)

@@ -146,7 +146,7 @@ def test_doctor_finds_the_contact_where_the_public_module_is_pressed(public_modu
                    "--sensor-profile", lenient_profile)
     report = json.loads(res.stdout)["sensor"]
     assert res.returncode == 0, report["problems"]
-    assert report["address_layout"] == layout and report["rejected_frames"] == 0
+    assert report["stats"]["address_layout"] == layout and report["stats"]["rejected_frames"] == 0
     want = taxel_to_metres(PROFILE, col=PRESS[1], row=PRESS[0]) * 1e3
     assert report["contact"]["centroid_mm"] == pytest.approx(want.tolist(), abs=0.2)
 
@@ -193,13 +193,13 @@ def test_doctor_says_why_frames_were_refused_and_what_to_try():
         # timer, which a busy machine can fire before the learning ends
         module.misplace_at(8 + PROFILE.baseline_frames + 20, 10)
         r = sensor_health(module.url, 1.0, ctx)
-    assert r["address_layout"] == "pipelined" and r["rejected_frames"] == 10
+    assert r["stats"]["address_layout"] == "pipelined" and r["stats"]["rejected_frames"] == 10
     assert not r["healthy"]
     assert any("10 frames refused" in p and "word 37" in p for p in r["problems"])
 
     with PublicModule("adc-major", press=None) as module:
         r = sensor_health(module.url + "?address=check", 0.5, ctx)
-    assert r["address_layout"] == "channel-major" and r["rejected_frames"] > 20
+    assert r["stats"]["address_layout"] == "channel-major" and r["stats"]["rejected_frames"] > 20
     assert any("?address=learn" in p for p in r["problems"])
 
 

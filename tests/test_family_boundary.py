@@ -63,6 +63,34 @@ def test_no_core_module_names_a_device_family_outside_the_scheme_table():
     assert [h for h in hits if h not in table and not h.startswith(KNOWN)] == []
 
 
+# what the tactile module's family keeps of its own (its statistics and describe()): the channel
+# nibbles, the other sensors on its bus, its protocol's device record; doctor shows them through
+# the family's sensor_checks and sensor_rows, never by name
+AGNI_KEYS = re.compile(r"\b(address_layout|address_why|rejected_frames|other_board_frames|"
+                       r"module_sensor_id|sensor_type_id|serial_number)\b")
+
+
+def test_the_core_reads_no_statistic_a_sensor_family_keeps_as_its_own():
+    hits = [f"{path.relative_to(ROOT)}:{line}: {text[:60]!r}"
+            for path in sorted((ROOT / "tactcal").rglob("*.py"))
+            for line, text in _code_words(path) if AGNI_KEYS.search(text)]
+    assert hits == []
+
+
+def test_doctor_shows_a_sensor_familys_own_rows_and_checks():
+    from tactcal.devices import Status
+
+    stats = {"frames": 990, "rejected_frames": 10, "address_layout": "pipelined",
+             "address_why": "word 37 carries 5, expected 4"}
+    rows = dict(registry.sensor_doctor_rows("agni:///dev/ttyACM0", stats, {}))
+    assert rows == {"channel nibbles": "pipelined, 10 frames refused"}
+    (check,) = registry.doctor_checks("sensor", "agni:///dev/ttyACM0", stats, None)
+    assert check.status is Status.FAIL and check.advice == stats["address_why"]
+    # a sensor whose family adds nothing: no rows, no checks
+    assert registry.sensor_doctor_rows("sim://", stats, {}) == []
+    assert registry.doctor_checks("sensor", "sim://", stats, None) == []
+
+
 def _family_folders() -> list[Path]:
     return sorted(p for p in (ROOT / "drivers").iterdir() if (p / "__init__.py").is_file())
 

@@ -15,6 +15,8 @@ FAMILY = Family(
     sensor_moved_keys={k: f"agni.{k}" for k in ("address_layout", "sensor_type_id",
                                                  "device_id", "board")},
     sensor_emulator="tactcal.drivers.agni.cell:start_sensor_emulator",
+    sensor_checks="tactcal.drivers.agni.doctor:checks",
+    sensor_rows="tactcal.drivers.agni.doctor:rows",
     # tactcal sim sensor, tactcal bench parser
     commands=("tactcal.drivers.agni.sim_sensor", "tactcal.drivers.agni.bench_parser"),
 )

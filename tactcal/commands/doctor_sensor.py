@@ -16,7 +16,7 @@ from rich.text import Text
 
 from tactcal.console import plain_console
 from tactcal.health.sensor import check_sensor
-from tactcal.registry import DeviceContext
+from tactcal.registry import DeviceContext, sensor_doctor_rows
 
 
 def sensor_health(url: str, duration: float, ctx: DeviceContext | None = None) -> dict:
@@ -38,23 +38,10 @@ def print_sensor_report(report: dict, console: Console | None = None) -> None:
     table = Table(title=f"tactile sensor {report.get('url', '')}", show_header=False)
     table.add_column("item", style="bold")
     table.add_column("value")
-    cfg = report.get("config") or {}
-    if cfg:
-        sensors = ", ".join(f"#{s['id']} type 0x{s['type_id']:04X} {s['data_length']} B"
-                            for s in cfg.get("sensors", []))
-        table.add_row("device", f"protocol v{_fmt(cfg.get('version'))}, device id "
-                      f"{_fmt(cfg.get('device_id'))}, serial {_fmt(cfg.get('serial_number'))}")
-        table.add_row("sensors", sensors or "-")
-        if cfg.get("module_sensor_id") is not None:
-            mine = next((s for s in cfg.get("sensors", []) if s["id"] == cfg["module_sensor_id"]),
-                        None)
-            checked = ("type checked" if cfg.get("sensor_type_id") is not None else
-                       "type not checked: the profile names no sensor_type_id"
-                       + (f" (this one is 0x{mine['type_id']:04X})" if mine else ""))
-            other = report.get("other_board_frames") or 0
-            table.add_row("module", f"#{cfg['module_sensor_id']}, board {cfg.get('board', 0)}; "
-                          f"{checked}" + (f"; {other} frames of other sensors dropped"
-                                          if other else ""))
+    # the device as its family shows it (what it describes itself as, its own figures)
+    for label, text in sensor_doctor_rows(report.get("url", ""), report.get("stats") or {},
+                                          report.get("config") or {}):
+        table.add_row(label, text)
     table.add_row("profile", str(report.get("profile")))
     table.add_row("frames", f"{report.get('frames', 0)} in {_fmt(report.get('duration_s'))} s")
     table.add_row("rate", f"{_fmt(report.get('rate_hz'))} Hz device clock, "
@@ -63,9 +50,6 @@ def print_sensor_report(report: dict, console: Console | None = None) -> None:
     table.add_row("dropped", _fmt(report.get("dropped")))
     errors = report.get("errors") or {}
     table.add_row("errors", ", ".join(f"{k} {v}" for k, v in errors.items() if v) or "none")
-    if report.get("address_layout") is not None:
-        table.add_row("channel nibbles", f"{report['address_layout']}, "
-                      f"{report.get('rejected_frames', 0)} frames refused")
     table.add_row("newest frame age", f"max {_fmt(report.get('max_age_s'))} s "
                   f"(limit {_fmt(report.get('max_frame_age_s'))} s)")
     base = report.get("baseline")

@@ -23,7 +23,7 @@ from tactcal.console import stderr_console
 from tactcal.devices import sensor_stats
 from tactcal.health.sensor import sensor_context
 from tactcal.profile import SensorProfile
-from tactcal.registry import DeviceContext, open_sensor
+from tactcal.registry import DeviceContext, open_sensor, sensor_doctor_rows
 from tactcal.tactile import Contact, FeatureExtractor
 
 REFRESH_S = 0.1
@@ -94,9 +94,10 @@ def watch_sensor(url: str, ctx: DeviceContext | None = None, frames: int = 0,
                     time.sleep(REFRESH_S / 10)
                     continue
                 stats = sensor_stats(sensor)
-                title = (f"frame {frame.seq}, {stats.get('rate_hz', 0.0):.0f} Hz, nibbles "
-                         f"{stats.get('address_layout', '-')}; seen from outside the pad, "
-                         f"+x right, +y up")
+                own = "".join(f", {label} {text}"
+                              for label, text in sensor_doctor_rows(url, stats, {}))
+                title = (f"frame {frame.seq}, {stats.get('rate_hz', 0.0):.0f} Hz{own}; seen "
+                         "from outside the pad, +x right, +y up")
                 view = render_image(frame.pressure, extractor(frame.pressure), profile, title)
                 if console.is_terminal:
                     live.update(view, refresh=True)

@@ -2,11 +2,11 @@
 
 Healthy means: the sensor opened, streamed for the whole duration without a stale frame or a
 lost port, at the commanded rate (within 10 %, device clock), its clock agrees with the
-host's, at most 1 % of frames were dropped and at most 0.1 % of frames met a framing error or
-were refused by the channel-nibble check, the unloaded pad reads at the end of its scale the
-profile's ``reading`` says (a pad the other way round is named in one line), and no taxel reads
-near its pressed end of the scale, nor further from its unloaded end than ``max_baseline``,
-while unloaded.
+host's, at most 1 % of frames were dropped and at most 0.1 % of frames met a framing error,
+the device family's own checks (its ``sensor_checks``) pass, the unloaded pad reads at the end
+of its scale the profile's ``reading`` says (a pad the other way round is named in one line),
+and no taxel reads near its pressed end of the scale, nor further from its unloaded end than
+``max_baseline``, while unloaded.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ import numpy as np
 
 from tactcal.devices import Describes, HasBaseline, TactileSensor, sensor_stats
 from tactcal.errors import DeviceError, SafetyStop
-from tactcal.health.check import Check, Judged, Status, advice
+from tactcal.health.check import Check, Judged, Status
 from tactcal.profile import SensorProfile, load_sensor
-from tactcal.registry import DeviceContext, open_sensor, split_url
+from tactcal.registry import DeviceContext, doctor_checks, open_sensor, split_url
 from tactcal.tactile import FeatureExtractor, load_from_reading, polarity_problem
 
 RATE_TOLERANCE = 0.10
@@ -95,12 +95,10 @@ class SensorHealth(Judged):
     checksum_errors: int = 0
     errors: dict[str, int] = field(default_factory=dict)  # framing errors by kind
     garbage_bytes: int = 0
-    other_board_frames: int = 0  # frames of the device's other sensors, dropped (not errors)
     last_device_error: str = ""
     max_age_s: float | None = None  # the newest frame's largest age seen (timed drivers)
-    address_layout: str | None = None  # the channel nibbles the driver found
-    rejected_frames: int = 0
-    address_why: str = ""
+    # the driver's statistics as it gave them: its family's checks and rows read its own keys
+    stats: dict = field(default_factory=dict)
     contact: ContactFigures = ContactFigures()
     checks: list[Check] = field(default_factory=list)
 
@@ -126,11 +124,9 @@ class SensorHealth(Judged):
             "expected_rate_hz": self.expected_rate_hz, "dropped": self.dropped,
             "checksum_errors": self.checksum_errors, "errors": dict(self.errors),
             "errors_total": self.errors_total, "garbage_bytes": self.garbage_bytes,
-            "other_board_frames": self.other_board_frames,
             "last_device_error": self.last_device_error, "max_age_s": self.max_age_s,
-            "max_frame_age_s": self.max_frame_age_s, "address_layout": self.address_layout,
-            "rejected_frames": self.rejected_frames, "address_why": self.address_why,
-            "contact": self.contact.as_dict()})
+            "max_frame_age_s": self.max_frame_age_s, "contact": self.contact.as_dict(),
+            "stats": self.stats})
         return out
 
 
@@ -199,6 +195,11 @@ def check_sensor(url: str, duration_s: float, ctx: DeviceContext | None = None) 
     if frame is not None:
         health.contact = _contact(extractor, frame.pressure)
     health.checks += _judge(health, profile)
+    # the family's own judgements; one a failure already said (the driver's stop names what
+    # its check found) is not said twice
+    said = health.problems
+    health.checks += [c for c in doctor_checks("sensor", url, stats, profile)
+                      if not (c.advice and any(c.advice in p for p in said))]
     return health
 
 
@@ -237,13 +238,9 @@ def _take_stats(h: SensorHealth, stats: dict, max_age: float) -> None:
     h.checksum_errors = int(stats.get("checksum_errors", errors.get("checksum", 0)))
     h.errors = errors
     h.garbage_bytes = int(stats.get("garbage_bytes", 0))
-    h.other_board_frames = int(stats.get("other_board_frames", 0))
     h.last_device_error = stats.get("last_device_error", "")
     h.max_age_s = round(max_age, 4) if h.timed else None
-    # the channel nibbles (drivers/agni/nibbles.py): what the driver found, what it refused
-    h.address_layout = stats.get("address_layout")
-    h.rejected_frames = int(stats.get("rejected_frames", 0))
-    h.address_why = stats.get("address_why", "")
+    h.stats = stats
 
 
 def _judge(h: SensorHealth, profile: SensorProfile) -> list[Check]:
@@ -282,14 +279,6 @@ def _judge(h: SensorHealth, profile: SensorProfile) -> list[Check]:
     elif n_errors:
         out.append(Check("framing errors", Status.WARN, f"{n_errors} framing errors",
                          n_errors / frames if frames else None, MAX_ERROR_FRACTION))
-    rejected = h.rejected_frames
-    problems = h.problems + advice(out, Status.FAIL)
-    if rejected and not any(h.address_why in p for p in problems):
-        # the why names the nibble that did not fit and what to try
-        share = rejected / (frames + rejected)
-        out.append(Check("channel nibbles",
-                         Status.FAIL if share > MAX_ERROR_FRACTION else Status.WARN,
-                         h.address_why, share, MAX_ERROR_FRACTION))
     base = h.baseline
     if base and base.min == base.max:
         # a measuring pad's taxels each have their own offset and noise: a baseline with no
