@@ -121,7 +121,8 @@ class Calibration(TickLoop):
             raise SafetyStop(str(exc)) from None
         result = self._result(batch)
         try:
-            check_frame(batch, self.pp.quality, [p.get("phase") for p in self.phases])
+            capture = self.est.dataset([p.get("phase") for p in self.phases])
+            check_frame(capture, batch, self.pp.quality)
         except RefusedFrame as exc:
             self.rec.event(self._t_last, "refused", str(exc))
             exc.result = result  # for benchmarks: what would have been written

@@ -93,7 +93,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
         raise InputError(f"{path}: nothing to re-estimate: {exc}{stopped}") from None
     if gate:
         try:
-            check_frame(batch, pp.quality, end.finished)
+            check_frame(est.dataset(end.finished), batch, pp.quality)
         except RefusedFrame as exc:
             raise RefusedFrame(f"{path}: {exc}") from None
     frame = tool_frame(batch, est.R_es, est.r_es, rp.flange_link, list(batch.warnings),

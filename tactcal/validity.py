@@ -11,6 +11,8 @@ Live and in re-estimation (``calibrate --replay``, with or without
 - the frame's covariance meets the procedure profile's accuracy target
   (``quality.max_std_translation_m``, ``quality.max_std_rotation_rad``).
 
+The gate takes the capture (:class:`~tactcal.estimators.dataset.ContactSamples`, which carries
+the phases that ended) and the frame solved from it, as the batch solve takes the capture.
 Otherwise :class:`RefusedFrame` (exit code 4) says what is missing and what to
 do, and nothing is written.
 """
@@ -22,6 +24,7 @@ from dataclasses import dataclass, field
 
 from tactcal.errors import InputError, RefusedFrame
 from tactcal.estimators.batch import BatchResult
+from tactcal.estimators.dataset import ContactSamples
 from tactcal.estimators.solve import frame_too_uncertain
 from tactcal.profile import QualityParams
 
@@ -85,14 +88,13 @@ def check_session(end: SessionEnd) -> None:
                            "calibrate again")
 
 
-def check_frame(batch: BatchResult, quality: QualityParams,
-                finished: Iterable[str] | None = None) -> None:
-    """Refuse a frame the data do not support (see the module's rules)."""
-    if finished is not None:
-        missing = [p for p in REQUIRED_PHASES if p not in set(finished)]
-        if missing:
-            raise RefusedFrame(f"the run did not finish {', '.join(map(_label, missing))}: "
-                               "calibrate again")
+def check_frame(capture: ContactSamples, batch: BatchResult, quality: QualityParams) -> None:
+    """Refuse the frame ``batch`` solved from ``capture`` when the capture does not support
+    it (see the module's rules)."""
+    missing = [p for p in REQUIRED_PHASES if p not in set(capture.finished)]
+    if missing:
+        raise RefusedFrame(f"the run did not finish {', '.join(map(_label, missing))}: "
+                           "calibrate again")
     if batch.refusal:
         raise RefusedFrame(batch.refusal)
     weak = frame_too_uncertain(batch.covariance, quality)

@@ -37,3 +37,23 @@ def test_a_capture_solved_on_its_own_gives_the_runs_frame():
     assert np.array_equal(again.R_es, result.batch.R_es)
     assert np.array_equal(again.r_es, result.batch.r_es)
     assert np.array_equal(again.covariance, result.batch.covariance)
+
+
+def test_the_gate_judges_the_capture_and_its_frame():
+    import pytest
+
+    from tactcal.errors import RefusedFrame
+    from tactcal.validity import check_frame
+
+    result, _ = calibrated(3)
+    est, pp = result.estimator, load_procedure("default")
+    run = [p["phase"] for p in result.phases]
+    whole = est.dataset(run)
+    assert whole.finished == tuple(run)
+    check_frame(whole, result.batch, pp.quality)  # the run's own capture passes
+    # the phases that ended travel with the samples, whichever of them a solve takes
+    late = whole.select(whole.t > whole.t[len(whole) // 2])
+    assert late.finished == whole.finished
+    cut = est.dataset(run[:run.index("ep2")])  # the same samples, the run cut short in EP2
+    with pytest.raises(RefusedFrame, match="did not finish EP2"):
+        check_frame(cut, result.batch, pp.quality)

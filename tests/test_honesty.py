@@ -10,6 +10,7 @@ import pytest
 from tactcal.errors import InputError, RefusedFrame
 from tactcal.estimators.batch import refine
 from tactcal.estimators.consistency import grasp_change
+from tactcal.estimators.dataset import ContactSamples
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator
 from tactcal.frames import exp_so3, make_T, rotation_angle
@@ -258,7 +259,7 @@ def test_a_grasp_change_the_later_data_cannot_pin_is_refused():
     res = est.refine(None, pp.object, pp.quality)
     assert res.refusal and "moved in its grasp" in res.refusal and "EP2" in res.refusal
     with pytest.raises(RefusedFrame, match="grip it firmly"):
-        check_frame(res, pp.quality)
+        check_frame(est.dataset(RUN), res, pp.quality)
 
 
 def test_a_grasp_change_before_the_rolls_uses_the_later_data_and_warns():
@@ -270,7 +271,7 @@ def test_a_grasp_change_before_the_rolls_uses_the_later_data_and_warns():
     # the frame is the grasp after the change
     after = make_T(R_TRUE, R_TRUE_ES) @ slip
     assert np.linalg.norm(res.r_es - after[:3, 3]) < 5e-5
-    check_frame(res, pp.quality)  # it passes the gate
+    check_frame(est.dataset(RUN), res, pp.quality)  # it passes the gate
 
 
 # ----------------------------------------------------------------------------- the gate
@@ -279,6 +280,7 @@ def _events(*items):
     return [SessionEvent(t, kind, text, {}) for t, kind, text in items]
 
 
+RUN = ("teach_in", "settle", "ep1", "ep3", "ep2", "retreat")  # a run's finished phases
 FULL = [(1.0, "phase_start", "teach_in"), (2.0, "phase_end", "teach_in"),
         (2.0, "phase_start", "ep1"), (5.0, "phase_end", "ep1"),
         (5.0, "phase_start", "ep3"), (35.0, "phase_end", "ep3"),
@@ -300,19 +302,21 @@ def test_session_end_normal_only_when_every_phase_and_the_retreat_finished():
 
 
 def test_frame_gate_refuses_missing_primitives_and_too_wide_covariance():
-    p_e, R_e, c, ph, _ = sphere_contacts(R_TRUE, R_TRUE_ES, TIP, noise=1e-5)
+    p_e, R_e, c, ph, t = sphere_contacts(R_TRUE, R_TRUE_ES, TIP, noise=1e-5)
+    capture = ContactSamples(t, p_e, R_e, c, ph, finished=RUN)
     res = refine(R_TRUE, R_TRUE_ES, p_e, R_e, c, phases=ph)
     q = QualityParams()
-    check_frame(res, q, ["teach_in", "ep1", "ep3", "ep2", "retreat"])
+    check_frame(capture, res, q)
+    cut = ContactSamples(t, p_e, R_e, c, ph, finished=("teach_in", "ep1", "ep3"))
     with pytest.raises(RefusedFrame, match="did not finish EP2"):
-        check_frame(res, q, ["teach_in", "ep1", "ep3"])
+        check_frame(cut, res, q)
     res.covariance[1, 1] = (2 * q.max_std_translation_m) ** 2
     with pytest.raises(RefusedFrame, match="too uncertain: translation 1-sigma 1.000 mm"):
-        check_frame(res, q)
+        check_frame(capture, res, q)
     res.covariance[1, 1] = 0.0
     res.covariance[5, 5] = (2 * q.max_std_rotation_rad) ** 2
     with pytest.raises(RefusedFrame, match="rotation 1-sigma"):
-        check_frame(res, q)
+        check_frame(capture, res, q)
 
 
 def test_a_verify_recording_is_not_a_calibration():

@@ -62,7 +62,8 @@ def test_a_delay_beyond_the_profiles_bound_is_refused_with_its_figure(delayed, p
                        pp.quality)
     with pytest.raises(RefusedFrame, match=r"lag the robot's clock by 1\d\.\d \+- 0\.\d ms, "
                                            r"more than the 10 ms"):
-        check_frame(batch, pp.quality)
+        check_frame(est.dataset(("teach_in", "ep1", "ep3", "ep2", "retreat")), batch,
+                    pp.quality)
 
 
 def test_a_clean_world_fits_no_delay():

@@ -2,7 +2,8 @@
 
 What the observation path produced (live or from a recording), reduced to what the batch solve,
 the grasp-change policy and the gate read: per sample its time, the flange pose, the contact
-point in the sensor frame and the phase it was taken in, and the measured joints where known.
+point in the sensor frame and the phase it was taken in, and the measured joints where known;
+and of the run, the phases that ended (the gate gives no frame from a run cut short).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ class ContactSamples:
     c: np.ndarray  # (n, 3) contact point in the sensor frame (x, y, foam depth), m
     phase: np.ndarray  # (n,) the phase's recorded name
     q: np.ndarray | None = None  # (n, joints) measured joints, rad, where the capture has them
+    finished: tuple[str, ...] = ()  # the run's phases that ended, in order (recorded names)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -29,4 +31,5 @@ class ContactSamples:
     def select(self, mask: np.ndarray) -> ContactSamples:
         """The samples where ``mask`` is true."""
         return ContactSamples(self.t[mask], self.p_e[mask], self.R_e[mask], self.c[mask],
-                              self.phase[mask], None if self.q is None else self.q[mask])
+                              self.phase[mask], None if self.q is None else self.q[mask],
+                              self.finished)

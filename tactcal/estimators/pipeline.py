@@ -328,13 +328,16 @@ class CalibrationEstimator:
         return normal_lag(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.R_es,
                           self.r_es)
 
-    def dataset(self) -> ContactSamples:
+    def dataset(self, finished: Sequence[str] = ()) -> ContactSamples:
         """The captured contact samples the batch solve takes: every in-contact sample well
-        inside the pad (away from faulty taxels once :meth:`refine` has named them)."""
+        inside the pad (away from faulty taxels once :meth:`refine` has named them).
+        ``finished``: the run's phases that ended, as the run or its recording says (the
+        gate's; the solve does not read them)."""
         n, use = self.n, self._contact_mask()
         return ContactSamples(self._t[:n][use], self._pe[:n][use], self._Re[:n][use],
                               self._c[:n][use], self._phase[:n][use],
-                              self._q[:n][use] if self._q is not None else None)
+                              self._q[:n][use] if self._q is not None else None,
+                              tuple(str(p) for p in finished))
 
     def refine(self, kinematics: KinematicUncertainty | None = None,
                obj: ObjectParams | None = None, quality: QualityParams | None = None,
