@@ -51,6 +51,18 @@ def test_healthy_sensor_report_has_the_contract_keys():
     assert "sensor healthy" in out.getvalue() and "centroid x +6" in out.getvalue()
 
 
+def test_doctors_table_shows_the_familys_own_rows(capsys):
+    from tactcal.commands.doctor import _print
+
+    with _emulate(StillPattern(PROFILE, contact_mm=None), 0.002, profile=PROFILE) as emu:
+        r = sensor_health(emu.url, 0.3, DeviceContext(sensor_profile=PROFILE))
+    assert "address_layout" not in r and r["stats"]["address_layout"]  # the family's, not ours
+    _print({"healthy": r["healthy"], "sensor": r})
+    text = capsys.readouterr().err
+    # drivers/agni/doctor.py's rows: the module as it describes itself, its channel nibbles
+    assert "protocol v" in text and "channel nibbles" in text and "frames refused" in text
+
+
 def test_no_contact_gives_a_null_centroid():
     with _emulate(StillPattern(PROFILE, contact_mm=None), 0.002,
                                profile=PROFILE) as emu:

@@ -20,7 +20,7 @@ from tactcal.console import plain_console
 from tactcal.errors import InputError
 from tactcal.health.robot import check_robot
 from tactcal.profile import load_robot, load_sensor
-from tactcal.registry import DeviceContext, doctor_rows
+from tactcal.registry import DeviceContext, doctor_rows, sensor_doctor_rows
 
 
 def robot_health(url: str, duration: float, ctx: DeviceContext) -> dict:
@@ -137,6 +137,10 @@ def _print(report: dict) -> None:
         for k, v in sensor.items():
             if not isinstance(v, dict | list):
                 t.add_row(str(k), str(v))
+        # the sensor family's own rows (the device as it describes itself, its figures)
+        for label, text in sensor_doctor_rows(sensor.get("url", ""), sensor.get("stats") or {},
+                                              sensor.get("config") or {}):
+            t.add_row(label, text)
         for p in sensor.get("problems", []):  # why it is not healthy (e.g. the port in use)
             t.add_row(Text("problem", "red"), p)
         out.print(t)
