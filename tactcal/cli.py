@@ -5,7 +5,7 @@ Every command module registers itself here. Errors meant for the operator
 their exit code: 2 bad input, 3 device fault or safe stop, 4 the data do not
 support a frame (nothing written), 1 a check that failed (verify, doctor), and
 128 + the signal's number after Ctrl-C (130), SIGTERM (143) or SIGHUP (129), each of
-which ends a run in the same safe stop (:mod:`tactcal.stopsignals`).
+which ends a run in the same safe stop (:mod:`tactcal.run.stopsignals`).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typer.models import CommandInfo
 
 from tactcal.console import fix_columns
 from tactcal.errors import TactcalError
+from tactcal.run.stopsignals import StopRequest, stop_in, stop_on_signals, what_stopped
 from tactcal.stdout_guard import guarded_stdout
-from tactcal.stopsignals import StopRequest, stop_in, stop_on_signals, what_stopped
 
 # Help and usage errors as plain text (Click's layout): Rich's would load Rich and Markdown
 # for every --help (half a second), and read brackets in option values as markup
@@ -136,7 +136,7 @@ VALUE_COMPLETIONS = {
     "track-edge": {**_URLS, **_PROFILES, "--sim-noise": "noise_models",
                    "--procedure": "procedures"},
     "doctor": {**_URLS, **_PROFILES},
-    "export-urdf": {"--for": "tool_exports", "--robot-profile": "robot_profiles",
+    "export-urdf": {"--for": "tool_exports",
                     "--sensor-profile": "sensor_profiles"},
 }
 

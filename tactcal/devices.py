@@ -146,7 +146,7 @@ class ReportsStats(Protocol):
 @runtime_checkable
 class HasBaseline(Protocol):
     """A sensor whose pressure is its load above the unloaded baseline recorded on open()
-    (``baseline``: the unloaded readings; :func:`tactcal.tactile.pressure_of`)."""
+    (``baseline``: the unloaded readings; :func:`tactcal.perception.tactile.pressure_of`)."""
 
     baseline: np.ndarray
 
@@ -399,15 +399,15 @@ _LAZY = {
     "ArmModel": "tactcal.kinematics:ArmModel",
     "JointLimits": "tactcal.kinematics:JointLimits",
     "bound_command": "tactcal.kinematics:bound_command",
-    "MAX_PRIORITY": "tactcal.realtime:MAX_PRIORITY",
-    "enter_realtime": "tactcal.realtime:enter_realtime",
-    "leave_realtime": "tactcal.realtime:leave_realtime",
+    "MAX_PRIORITY": "tactcal.run.realtime:MAX_PRIORITY",
+    "enter_realtime": "tactcal.run.realtime:enter_realtime",
+    "leave_realtime": "tactcal.run.realtime:leave_realtime",
     "taxel_maps": "tactcal.taxel_maps",
-    "load_from_reading": "tactcal.tactile:load_from_reading",
-    "pressure_of": "tactcal.tactile:pressure_of",
-    "reading_from_load": "tactcal.tactile:reading_from_load",
+    "load_from_reading": "tactcal.perception.tactile:load_from_reading",
+    "pressure_of": "tactcal.perception.tactile:pressure_of",
+    "reading_from_load": "tactcal.perception.tactile:reading_from_load",
     # for an emulator that runs a loop of its own: stop when the process that started it is gone
-    "parent_alive": "tactcal.stopsignals:parent_alive",
+    "parent_alive": "tactcal.run.stopsignals:parent_alive",
 }
 
 

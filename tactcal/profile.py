@@ -435,7 +435,7 @@ class QualityParams(_Strict):
 class ProcedureProfile(_Strict):
     name: str
     # the arm's commanded (or guided) time over a whole run, whatever its lists and durations
-    # add up to: beyond it a safe stop (tactcal/loop.py); a calibration takes a few minutes
+    # add up to: beyond it a safe stop (tactcal/run/loop.py); a calibration takes a few minutes
     max_robot_time_s: float = Field(1800.0, gt=0.0, le=3600.0, description="a run's robot time "
                                     "at most (calibrate, verify, track-edge)")
     servo: ServoParams = ServoParams()

@@ -21,7 +21,7 @@ _done = False
 
 def _signals() -> None:
     from tactcal.estimators.signals import contact_velocity, flange_velocity
-    from tactcal.tactile import warm_features
+    from tactcal.perception.tactile import warm_features
 
     n = 40
     t = np.arange(n) * 0.004
@@ -33,7 +33,7 @@ def _signals() -> None:
 
 def _control() -> None:
     from tactcal.kinematics import JointLimits, bound_command, dls_velocity
-    from tactcal.pairing import interpolate
+    from tactcal.perception.pairing import interpolate
 
     J = np.ones((6, 7))
     q = np.zeros(7)

@@ -8,12 +8,12 @@ import sys
 import numpy as np
 from conftest import simulate
 
-from tactcal.procedure import CalibrationResult
 from tactcal.profile import load_procedure, load_robot, load_sensor
 from tactcal.registry import DeviceContext, open_robot, open_sensor
+from tactcal.result.toolframe import ToolFrame
+from tactcal.run.procedure import CalibrationResult
+from tactcal.run.verification import Verification, VerificationResult
 from tactcal.sim.world import SimWorld
-from tactcal.toolframe import ToolFrame
-from tactcal.verification import Verification, VerificationResult
 
 ROBOT, SENSOR = "lwr4plus", "myrmex16"
 

@@ -36,8 +36,8 @@ def simulate(seed: int, noise: str = "realistic", robot: str = "lwr4plus",
              procedure: str = "default"):
     """Run a whole calibration on the in-process simulation; returns (result, world)."""
     from tactcal.drivers.sim import robot_from_url, sensor_from_url
-    from tactcal.procedure import Calibration
     from tactcal.registry import DeviceContext
+    from tactcal.run.procedure import Calibration
     from tactcal.sim.world import SimWorld
 
     rp, sp, pp = load_robot(robot), load_sensor("myrmex16"), load_procedure(procedure)

@@ -13,9 +13,9 @@ from tactcal.devices import TactileSensor
 from tactcal.drivers.agni.driver import AgniSensor, parse_serial_url, sensor_from_url
 from tactcal.drivers.agni.emulator import FaultPlan, StillPattern, start_emulated_sensor
 from tactcal.errors import DeviceError, InputError, SafetyStop
+from tactcal.perception.tactile import FeatureExtractor
 from tactcal.profile import load_sensor
 from tactcal.registry import DeviceContext, UrlError
-from tactcal.tactile import FeatureExtractor
 
 # a generous stale limit: a test process's garbage collector can pause every thread for
 # tens of milliseconds; the stall test pauses the device far longer than this

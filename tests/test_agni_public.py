@@ -26,9 +26,9 @@ from tactcal.cli import _register, app
 from tactcal.drivers.agni.driver import sensor_from_url
 from tactcal.drivers.agni.module16 import Module16Codec
 from tactcal.errors import DeviceError, InputError
+from tactcal.perception.tactile import FeatureExtractor, load_from_reading, pressure_of, taxel_to_metres
 from tactcal.profile import load_sensor
 from tactcal.registry import DeviceContext
-from tactcal.tactile import FeatureExtractor, load_from_reading, pressure_of, taxel_to_metres
 
 sys.path.insert(0, str(Path(__file__).parent))
 from public_module import LAYOUTS, LUT, PublicModule, nibble

@@ -18,8 +18,8 @@ from tactcal.profile import load_procedure, load_robot, load_sensor
 
 def test_the_solve_imports_no_online_estimator_and_no_live_loop():
     code = ("import sys, tactcal.estimators.solve; print(' '.join(m for m in sys.modules if m in "
-            "('tactcal.estimators.pipeline', 'tactcal.observation', 'tactcal.loop', "
-            "'tactcal.procedure')))")
+            "('tactcal.estimators.pipeline', 'tactcal.perception.observation', 'tactcal.run.loop', "
+            "'tactcal.run.procedure')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 

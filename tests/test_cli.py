@@ -34,7 +34,7 @@ def test_json_contract(calibrated):
 
 
 def test_output_file_is_a_tool_frame(calibrated):
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
 
     d, r = calibrated
     out = json.loads(r.stdout)
@@ -81,7 +81,7 @@ def test_replay_writes_the_frame_to_stdout_with_dash(calibrated):
     """`-o -`: the tool frame on stdout, the messages on stderr, no file named '-'."""
     import yaml
 
-    from tactcal.toolframe import from_dict
+    from tactcal.result.toolframe import from_dict
 
     d, r = calibrated
     live = json.loads(r.stdout)
@@ -104,7 +104,7 @@ def test_the_recording_is_a_rosbag2_mcap_for_a_3d_view(calibrated):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
 
     d, _ = calibrated
     tool = load(d / "tool.yaml")
@@ -138,7 +138,7 @@ def test_truncated_recording_is_one_line_error_or_partial(calibrated):
 
 
 def test_live_and_replayed_frames_say_the_session_was_complete(calibrated):
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
 
     d, r = calibrated
     assert load(d / "tool.yaml").provenance["session_complete"] is True
@@ -181,7 +181,7 @@ def test_replay_refuses_a_verify_recording_and_an_aborted_session(tmp_path):
 def test_sim_tool_sets_the_truth(calibrated, tmp_path):
     """--sim-tool FILE: the simulated tool is the file's; the estimate finds it."""
     from tactcal.frames import exp_so3, make_T
-    from tactcal.toolframe import ToolFrame
+    from tactcal.result.toolframe import ToolFrame
 
     T = make_T(exp_so3([0.3, -2.0, 0.5]), [0.02, -0.04, 0.12])
     ToolFrame(T=T, parent_frame="lwr_flange").save(tmp_path / "true.yaml")

@@ -35,7 +35,7 @@ def test_help_and_version_load_no_command():
     code = ("import sys, runpy; sys.argv = ['tactcal', '--help']\n"
             "try:\n    runpy.run_module('tactcal', run_name='__main__')\n"
             "except SystemExit:\n    pass\n"
-            "heavy = [m for m in ('numpy', 'scipy', 'pinocchio', 'numba', 'tactcal.run',"
+            "heavy = [m for m in ('numpy', 'scipy', 'pinocchio', 'numba', 'tactcal.run.api',"
             " 'tactcal.commands.calibrate') if m in sys.modules]\n"
             "print('HEAVY', heavy, file=sys.stderr)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

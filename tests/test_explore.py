@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import pose_errors, simulate
 
-from tactcal.primitives import EP2, EP3, Tick
+from tactcal.perception.tactile import Contact
 from tactcal.profile import ProfileError, load_procedure, load_sensor
-from tactcal.tactile import Contact
+from tactcal.run.primitives import EP2, EP3, Tick
 
 TOUCH = Contact(True, 2000.0, 1.0, 0.0, 0.0, 9, 300.0)
 DT = 0.004
@@ -87,8 +87,8 @@ def test_ep2_ends_at_the_first_goal_after_min_goals_where_the_data_suffice():
 
 
 def test_a_gate_tighter_than_the_explore_target_is_what_exploring_aims_for():
-    from tactcal.procedure import Calibration
     from tactcal.profile import load_robot
+    from tactcal.run.procedure import Calibration
 
     pp = load_procedure("default", ["quality.max_std_translation_m=1e-4"])
     cal = Calibration(None, None, load_robot("lwr4plus"), load_sensor("myrmex16"), pp)

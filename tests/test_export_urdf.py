@@ -16,11 +16,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from tactcal import urdf_export as ue
 from tactcal.errors import InputError
 from tactcal.frames import R_from_rpy, make_T
 from tactcal.profile import load_robot, load_sensor
-from tactcal.toolframe import ToolFrame, load
+from tactcal.result import urdf_export as ue
+from tactcal.result.toolframe import ToolFrame, load
 
 TOL = 1e-9
 LWR = load_robot("lwr4plus")

@@ -95,9 +95,9 @@ def test_re_estimation_imports_no_live_loop_module():
     import subprocess
     import sys
 
-    live = ("tactcal.loop", "tactcal.procedure", "tactcal.servo", "tactcal.primitives",
-            "tactcal.run", "tactcal.cli")
-    code = ("import sys, tactcal.reestimate; print(' '.join(m for m in sys.modules "
+    live = ("tactcal.run.loop", "tactcal.run.procedure", "tactcal.run.servo", "tactcal.run.primitives",
+            "tactcal.run.api", "tactcal.cli")
+    code = ("import sys, tactcal.run.reestimate; print(' '.join(m for m in sys.modules "
             f"if m in {live!r}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tactcal.frames import make_T
-from tactcal.toolframe import ToolFrame
+from tactcal.result.toolframe import ToolFrame
 
 
 def _tool(tmp_path, parent="fr3_link8"):
@@ -27,7 +27,7 @@ def test_the_file_has_desks_fields_column_major(monkeypatch, capsys, tmp_path) -
 
     T = _tool(tmp_path)
     code, out, err = run_cli(monkeypatch, capsys, "export-urdf", str(tmp_path / "t.yaml"),
-                             "--franka-desk")
+                             "--for", "franka-desk")
     assert code == 0, err
     doc = json.loads(out)
     assert set(doc) == {"id", "name", "color", "mass", "centerOfMass", "transformation",
@@ -45,10 +45,10 @@ def test_a_frame_in_another_flange_or_profile_is_refused(monkeypatch, capsys, tm
 
     _tool(tmp_path, parent="lwr_flange")
     code, _, err = run_cli(monkeypatch, capsys, "export-urdf", str(tmp_path / "t.yaml"),
-                           "--franka-desk")
+                           "--for", "franka-desk")
     assert code == 2 and "from Franka's flange fr3_link8" in err
     code, _, err = run_cli(monkeypatch, capsys, "export-urdf", str(tmp_path / "t.yaml"),
-                           "--franka-desk", "--robot-profile", "lwr4plus")
+                           "--for", "franka-desk:lwr4plus")
     assert code == 2 and "not a Franka profile" in err
 
 
@@ -68,7 +68,7 @@ def test_the_load_comes_from_the_profile(monkeypatch, capsys, tmp_path) -> None:
                                                                3e-4]})
     (tmp_path / "fr3_tool.yaml").write_text(yaml.safe_dump(doc))
     code, out, err = run_cli(monkeypatch, capsys, "export-urdf", str(tmp_path / "t.yaml"),
-                             "--franka-desk", "--robot-profile", str(tmp_path / "fr3_tool.yaml"))
+                             "--for", f"franka-desk:{tmp_path / 'fr3_tool.yaml'}")
     assert code == 0, err
     got = json.loads(out)
     assert got["mass"] == 0.35 and got["centerOfMass"] == [0.0, 0.0, 0.03]

@@ -204,7 +204,7 @@ def _rotation_deg(A: np.ndarray, B: np.ndarray) -> float:
 def test_an_fr3_calibration_through_franky_sim_end_to_end(tmp_path):
     """The issue's command against the cell in its own process, then verify on the same cell.
     Slow: 30-45 s of robot motion take 260-410 s wall here (franky-sim below real time)."""
-    from tactcal.toolframe import load as load_frame
+    from tactcal.result.toolframe import load as load_frame
 
     c = Cell(1)
     # a loaded machine can stall the cell's simulation > 0.5 s wall: libfranka's link is judged

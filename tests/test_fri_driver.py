@@ -28,10 +28,10 @@ from tactcal.drivers.fri.krc_emulator import EmulatedKrc, KrcFaults, start_emula
 from tactcal.drivers.sim import SimSensor
 from tactcal.errors import DeviceError, InputError, SafetyStop
 from tactcal.kinematics import ArmModel
+from tactcal.perception.tactile import FeatureExtractor
 from tactcal.profile import load_robot, load_sensor
 from tactcal.registry import DeviceContext, UrlError
 from tactcal.sim.world import SimWorld
-from tactcal.tactile import FeatureExtractor
 
 CYCLE = 0.005
 # misses per 100 for PERFECT / OK / BAD: a loaded machine stalls this process for tens of
@@ -595,7 +595,7 @@ def test_a_refused_real_time_priority_is_a_clear_error(monkeypatch) -> None:
 
 
 def test_real_time_priority_is_taken_and_given_back() -> None:
-    from tactcal.realtime import enter_realtime, is_realtime, leave_realtime
+    from tactcal.run.realtime import enter_realtime, is_realtime, leave_realtime
 
     done, msg = enter_realtime(10)
     leave_realtime()

@@ -14,6 +14,7 @@ from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator
 from tactcal.frames import exp_so3, make_T, rotation_angle
 from tactcal.kinematics import ArmModel
+from tactcal.perception.tactile import Contact
 from tactcal.profile import (
     KinematicAccuracy,
     ObjectParams,
@@ -23,8 +24,7 @@ from tactcal.profile import (
     load_sensor,
 )
 from tactcal.recording import SessionEvent
-from tactcal.tactile import Contact
-from tactcal.validity import check_calibration_recording, check_frame, check_session, session_end
+from tactcal.result.gate import check_calibration_recording, check_frame, check_session, session_end
 
 R_TRUE = exp_so3([0.4, -1.2, 2.0])
 R_TRUE_ES = np.array([0.1, 0.05, 0.18])
@@ -328,7 +328,7 @@ def test_kinematic_uncertainty_off_without_figures():
 
 
 def test_coverage_counts_flagged_runs_and_frames_within_their_sigma():
-    from tactcal.verdict import covered, summarize
+    from tactcal.result.coverage import covered, summarize
 
     def row(verdict, d_t, d_r, mm=0.1, slip=0.0):
         return {"verdict": verdict, "mahalanobis_translation": d_t, "mahalanobis_rotation": d_r,
@@ -346,7 +346,7 @@ def test_coverage_counts_flagged_runs_and_frames_within_their_sigma():
 
 
 def test_a_refusal_is_judged_by_whether_it_names_a_drawn_cause():
-    from tactcal.verdict import drawn_cause, drawn_causes, names_cause, summarize
+    from tactcal.result.coverage import drawn_cause, drawn_causes, names_cause, summarize
 
     def world(**h):
         return {"harsh": {"slip": {"applied_m": 0.0}, "taxels": {"dead": [], "hot": []}, **h}}

@@ -179,7 +179,7 @@ def test_cli_refuses_before_any_motion(monkeypatch, capsys, tmp_path, override, 
 def test_cli_verify_refuses_too(monkeypatch, capsys, tmp_path):
     import numpy as np
 
-    from tactcal.toolframe import ToolFrame
+    from tactcal.result.toolframe import ToolFrame
 
     ToolFrame(T=np.eye(4), parent_frame="lwr_flange").save(tmp_path / "t.yaml")
     monkeypatch.chdir(tmp_path)

@@ -50,7 +50,7 @@ def _tool(tmp_path, t=(0.01, -0.02, 0.05), cov=None, name="t.yaml"):
     import numpy as np
 
     from tactcal.frames import R_from_rpy, make_T
-    from tactcal.toolframe import ToolFrame
+    from tactcal.result.toolframe import ToolFrame
 
     frame = ToolFrame(T=make_T(R_from_rpy(np.array([0.1, -0.2, 0.3])), np.array(t, float)),
                       parent_frame="lwr_flange")
@@ -66,7 +66,7 @@ def _tool(tmp_path, t=(0.01, -0.02, 0.05), cov=None, name="t.yaml"):
 
 @pytest.mark.parametrize("t", [(1e300, 0.0, 0.0), (0.0, 0.0, 1.6), (1.0, 1.0, 0.6), (-2.0, 0, 0)])
 def test_tool_longer_than_any_arm_is_refused(tmp_path, t):
-    from tactcal.toolframe import ToolFrameError, load
+    from tactcal.result.toolframe import ToolFrameError, load
 
     p = _tool(tmp_path, t)
     with pytest.raises(ToolFrameError, match=rf"^{p}: translation_m: .* m from the flange; "
@@ -75,7 +75,7 @@ def test_tool_longer_than_any_arm_is_refused(tmp_path, t):
 
 
 def test_tool_of_plausible_length_loads(tmp_path):
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
 
     assert load(_tool(tmp_path, (0.0, 0.3, 1.2))).translation[2] == 1.2
 
@@ -87,7 +87,7 @@ def test_tool_of_plausible_length_loads(tmp_path):
     ([[20.0 if i == j == 5 else 0.0 for j in range(6)] for i in range(6)], "covariance"),
 ])
 def test_covariance_must_be_plausible(tmp_path, cov, needle):
-    from tactcal.toolframe import ToolFrameError, load
+    from tactcal.result.toolframe import ToolFrameError, load
 
     with pytest.raises(ToolFrameError, match=rf"{needle}: .*1-sigma"):
         load(_tool(tmp_path, cov=cov))
@@ -96,7 +96,7 @@ def test_covariance_must_be_plausible(tmp_path, cov, needle):
 def test_save_refuses_an_implausible_frame(tmp_path):
     import numpy as np
 
-    from tactcal.toolframe import ToolFrame, ToolFrameError
+    from tactcal.result.toolframe import ToolFrame, ToolFrameError
 
     T = np.eye(4)
     T[0, 3] = 1e300
@@ -125,9 +125,9 @@ def test_verification_refuses_a_huge_frame_given_in_python(profiles):
     from tactcal.drivers.sim import robot_from_url, sensor_from_url
     from tactcal.errors import InputError
     from tactcal.registry import DeviceContext
+    from tactcal.result.toolframe import ToolFrame
+    from tactcal.run.verification import Verification
     from tactcal.sim.world import SimWorld
-    from tactcal.toolframe import ToolFrame
-    from tactcal.verification import Verification
 
     rp, sp, pp = profiles
     T = np.eye(4)
@@ -139,7 +139,7 @@ def test_verification_refuses_a_huge_frame_given_in_python(profiles):
 
 
 def test_tool_frame_key_given_twice_is_refused(tmp_path):
-    from tactcal.toolframe import ToolFrameError, load
+    from tactcal.result.toolframe import ToolFrameError, load
 
     p = _tool(tmp_path)
     p.write_text(p.read_text() + "translation_m: [0.5, 0.0, 0.0]\n")

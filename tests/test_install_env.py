@@ -14,7 +14,7 @@ import pytest
 
 from tactcal import jit
 from tactcal.frames import make_T
-from tactcal.toolframe import ToolFrame
+from tactcal.result.toolframe import ToolFrame
 
 
 def _frame() -> ToolFrame:
@@ -32,7 +32,7 @@ def _python(code: str, env: dict | None = None) -> str:
 def test_import_leaves_the_process_alone() -> None:
     env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
     got = _python("""
-        import os, tactcal, tactcal.procedure, tactcal.estimators.batch
+        import os, tactcal, tactcal.run.procedure, tactcal.estimators.batch
         print([os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")])
     """, env)
     assert got == "[None, None]"

@@ -15,8 +15,8 @@ from tactcal import jit
 from tactcal.warmup import warm_up
 
 # the modules whose kernels run inside the loops (live ticks, emulators)
-LOOP_MODULES = ["tactcal.kinematics", "tactcal.estimators.signals", "tactcal.pairing",
-                "tactcal.tactile"]
+LOOP_MODULES = ["tactcal.kinematics", "tactcal.estimators.signals", "tactcal.perception.pairing",
+                "tactcal.perception.tactile"]
 HELPERS = {"_slope_into", "_log_so3"}  # called only from other kernels, compiled within them
 
 
@@ -52,7 +52,7 @@ print(misses)
 
 
 # the modules of the part a child compiles (jit.BACKGROUND_PARTS: "signals")
-BACKGROUND_MODULES = ["tactcal.estimators.signals", "tactcal.tactile"]
+BACKGROUND_MODULES = ["tactcal.estimators.signals", "tactcal.perception.tactile"]
 
 
 def test_a_fresh_cache_is_filled_in_the_background(tmp_path: Path) -> None:

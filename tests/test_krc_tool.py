@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from tactcal.drivers.fri import krc_tool
 from tactcal.frames import make_T
-from tactcal.toolframe import ToolFrame
+from tactcal.result.toolframe import ToolFrame
 
 LINE = re.compile(r"TOOL_DATA\[(\d+)\]=\{X (\S+),Y (\S+),Z (\S+),A (\S+),B (\S+),C (\S+)\}")
 

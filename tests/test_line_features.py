@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tactcal.line_features import NO_LINE, LineContact, LineExtractor, LineFilter
+from tactcal.perception.line_features import NO_LINE, LineContact, LineExtractor, LineFilter
+from tactcal.perception.tactile import taxel_centres
 from tactcal.profile import load_sensor
-from tactcal.tactile import taxel_centres
 
 SIGMA = 0.004  # the simulator's blob width
 UNITS_PER_M = 40000.0  # a line carrying 1 N over 50 mm at 0.0005 N/unit

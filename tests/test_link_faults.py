@@ -23,10 +23,10 @@ from tactcal.drivers.fri.driver import robot_from_url
 from tactcal.drivers.fri.krc_emulator import EmulatedKrc
 from tactcal.drivers.sim import SimSensor
 from tactcal.errors import SafetyStop
-from tactcal.primitives import Hold, TeachIn
-from tactcal.procedure import Calibration
 from tactcal.recording import NullRecorder
 from tactcal.registry import DeviceContext
+from tactcal.run.primitives import Hold, TeachIn
+from tactcal.run.procedure import Calibration
 from tactcal.sim.world import SimWorld
 
 CYCLE = 0.005

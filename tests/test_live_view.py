@@ -11,8 +11,8 @@ pytest.importorskip("foxglove")
 
 from ws_client import FoxgloveClient  # noqa: E402
 
-from tactcal.live_view import FoxgloveView, parse_address  # noqa: E402
 from tactcal.recording.channels import CHANNELS, TOPIC_META  # noqa: E402
+from tactcal.recording.live_view import FoxgloveView, parse_address  # noqa: E402
 
 
 def test_a_client_gets_the_recordings_channels_and_bytes(tmp_path) -> None:
@@ -61,7 +61,7 @@ def test_a_simulated_calibration_streams(monkeypatch, capsys, tmp_path) -> None:
     """The whole run: a client that connects while it goes receives /joint_states."""
     from conftest import run_cli
 
-    import tactcal.live_view as lv
+    import tactcal.recording.live_view as lv
 
     ports: list[int] = []
     opened = threading.Event()

@@ -20,8 +20,8 @@ from conftest import run_cli
 
 from tactcal.profile import load_robot, load_sensor
 from tactcal.recording import open_session
+from tactcal.result.toolframe import ToolFrame
 from tactcal.sim.world import SimWorld
-from tactcal.toolframe import ToolFrame
 
 ENTRY = [sys.executable, "-c", "from tactcal.cli import main; main()"]
 MOVING = "Teach-in"  # the first phase's line: printed only once the run has started

@@ -1,4 +1,4 @@
-"""Each tactile frame is paired with the flange pose at its own sample time (tactcal.pairing)."""
+"""Each tactile frame is paired with the flange pose at its own sample time (tactcal.perception.pairing)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from tactcal.devices import ControlMode, TactileFrame
 from tactcal.frames import exp_so3, make_T
-from tactcal.pairing import FrameClock, PosePairing
+from tactcal.perception.pairing import FrameClock, PosePairing
 
 CYCLE = 0.004
 _RAW = np.zeros((16, 16), np.uint16)
@@ -184,10 +184,10 @@ def test_late_frames_calibrate_as_well_and_replay_identically(profiles, tmp_path
 
     from tactcal.drivers.sim import SimRobot, SimSensor
     from tactcal.kinematics import ArmModel
-    from tactcal.procedure import Calibration
     from tactcal.profile import load_procedure
     from tactcal.recording import McapRecorder
-    from tactcal.reestimate import reestimate
+    from tactcal.run.procedure import Calibration
+    from tactcal.run.reestimate import reestimate
     from tactcal.sim.world import SimWorld
 
     rp, sp, _ = profiles

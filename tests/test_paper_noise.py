@@ -54,7 +54,7 @@ def test_a_paper_noise_recording_reestimates_to_its_frame_from_the_recorded_join
     from _verify_helpers import run_cli
 
     from tactcal.recording import open_session
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
 
     code, _, err = run_cli(["calibrate", "--sim", "--sim-noise", "paper", "--seed", "1",
                             "-o", str(tmp_path / "live.yaml"), "--record",

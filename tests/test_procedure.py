@@ -33,7 +33,7 @@ def test_calibration_on_panda():
 def test_estimators_never_see_the_truth():
     """The procedure's inputs are the drivers' outputs only: no world object reaches them."""
     import tactcal.estimators.pipeline as pipeline
-    import tactcal.procedure as procedure
+    import tactcal.run.procedure as procedure
 
     for mod in (pipeline, procedure):
         src = open(mod.__file__).read()
@@ -43,8 +43,8 @@ def test_estimators_never_see_the_truth():
 def test_later_rounds_start_where_the_procedure_profile_says():
     """ep1.start_offset_m places the contact before each later round's EP1 (it was a constant;
     the paper's rounds: with explore a round is EP2 alone)."""
-    from tactcal.procedure import Calibration
     from tactcal.profile import load_procedure, load_robot, load_sensor
+    from tactcal.run.procedure import Calibration
 
     rp, sp = load_robot("lwr4plus"), load_sensor("myrmex16")
     pp = load_procedure("paper", ["ep1.start_offset_m=0.007", "estimators.max_rounds=2"])

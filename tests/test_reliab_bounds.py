@@ -15,9 +15,9 @@ import pytest
 from tactcal.devices import ControlMode
 from tactcal.drivers.sim import SimRobot, SimSensor
 from tactcal.errors import SafetyStop
-from tactcal.procedure import Calibration
 from tactcal.profile import ProfileError, load_procedure, load_profile
-from tactcal.run import load_setup
+from tactcal.run.api import load_setup
+from tactcal.run.procedure import Calibration
 from tactcal.sim.world import SimWorld
 
 

@@ -19,11 +19,11 @@ from session_util import record_in_small_chunks
 from tactcal.drivers.sim import SimRobot, SimSensor
 from tactcal.errors import SafetyStop
 from tactcal.kinematics import ArmModel
-from tactcal.procedure import Calibration
 from tactcal.profile import ProfileError, load_procedure, load_robot
 from tactcal.recording import McapRecorder
+from tactcal.result.toolframe import ToolFrameError, load
+from tactcal.run.procedure import Calibration
 from tactcal.sim.world import SimWorld
-from tactcal.toolframe import ToolFrameError, load
 
 ROBOT_YAML = load_robot("lwr4plus")
 

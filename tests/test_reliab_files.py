@@ -192,7 +192,7 @@ def test_the_same_record_name_twice_names_the_flag_that_replaces_it(tmp_path):
 def test_a_disk_full_under_the_frame_and_the_recording_prints_the_frame(tmp_path):
     from test_outputs import _fill, _start, _tmpfs, _wait
 
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
 
     with _tmpfs(tmp_path / "fs", 48) as fs:
         rec, out = fs / "run.mcap", fs / "tool.yaml"

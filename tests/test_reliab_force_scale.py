@@ -18,8 +18,8 @@ from conftest import run_cli
 
 from tactcal.devices import TactileFrame
 from tactcal.health.force_scale import G_N_PER_KG, weigh
+from tactcal.perception.tactile import taxel_centres
 from tactcal.profile import load_profile
-from tactcal.tactile import taxel_centres
 
 PAD_NPU = 0.0005  # N per load unit: what the pad really does
 

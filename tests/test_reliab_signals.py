@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from tactcal.recording import open_session
-from tactcal.stopsignals import StopRequest, stop_on_signals
+from tactcal.run.stopsignals import StopRequest, stop_on_signals
 
 ENTRY = [sys.executable, "-c", "from tactcal.cli import main; main()"]
 CASES = {signal.SIGQUIT: (131, "Ctrl-\\ (SIGQUIT)"), signal.SIGUSR1: (138, "SIGUSR1"),

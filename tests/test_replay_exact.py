@@ -14,7 +14,7 @@ import pytest
 from _verify_helpers import run_cli
 
 from tactcal.recording import open_session
-from tactcal.toolframe import load
+from tactcal.result.toolframe import load
 
 SEED = 2
 

@@ -11,7 +11,7 @@ from _verify_helpers import calibrated, verified_calibrated
 from matplotlib.image import imread
 
 from tactcal.errors import InputError
-from tactcal.report import check_report_dir, write_calibration_report, write_verification_report
+from tactcal.result.report import check_report_dir, write_calibration_report, write_verification_report
 
 SEED = 1  # test_verify.py verifies this seed's calibration too: both share the cached runs
 
@@ -103,7 +103,7 @@ def _assert_page(out, pngs: list[str]) -> None:
 
 
 def test_the_page_escapes_what_it_shows() -> None:
-    from tactcal.report_html import to_html
+    from tactcal.result.report_html import to_html
 
     page = to_html("# a <b> & c\n\n| k | v |\n|---|---:|\n| <script> | 1 |\n", {}, "t<")
     assert "<script>" not in page.split("</style>")[1] and "&lt;script&gt;" in page

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tactcal.frames import exp_so3, make_T
-from tactcal.toolframe import ToolFrame
+from tactcal.result.toolframe import ToolFrame
 
 LAUNCH = Path(__file__).parents[1] / "tactcal" / "ros" / "tactile_tool.launch.py"
 

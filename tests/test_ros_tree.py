@@ -25,8 +25,8 @@ import yaml
 from tactcal.devices import ControlMode, RobotState, TactileFrame
 from tactcal.profile import ProfileError, load_robot, load_sensor
 from tactcal.recording import McapRecorder
-from tactcal.toolframe import ToolFrame
-from tactcal.urdf_export import PadBox
+from tactcal.result.toolframe import ToolFrame
+from tactcal.result.urdf_export import PadBox
 
 rosbags = pytest.importorskip("rosbags.highlevel")
 pin = pytest.importorskip("pinocchio")

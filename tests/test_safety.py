@@ -10,7 +10,7 @@ import pytest
 from tactcal.devices import ControlMode
 from tactcal.drivers.sim import SimRobot, SimSensor
 from tactcal.errors import SafetyStop
-from tactcal.procedure import Calibration
+from tactcal.run.procedure import Calibration
 from tactcal.sim.world import SimWorld
 
 
@@ -157,7 +157,7 @@ def test_position_control_starts_from_what_the_arm_holds_not_where_it_sags(profi
     cal = Calibration(robot, SimSensor(world, sp), rp, sp, pp)
     cal._open()
     cal._set_mode(ControlMode.GRAVITY)
-    from tactcal.primitives import Hold, TeachIn
+    from tactcal.run.primitives import Hold, TeachIn
 
     cal._run(TeachIn(pp.teach_in.timeout_s))
     cal._set_mode(ControlMode.POSITION)

@@ -19,9 +19,9 @@ from tactcal.estimators.batch import poses_at, refine
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.frames import exp_so3, make_T
 from tactcal.kinematics import ArmModel
-from tactcal.pairing import PosePairing
-from tactcal.toolframe import ToolFrame, ToolFrameError, from_dict
-from tactcal.validity import check_frame
+from tactcal.perception.pairing import PosePairing
+from tactcal.result.gate import check_frame
+from tactcal.result.toolframe import ToolFrame, ToolFrameError, from_dict
 
 
 @pytest.fixture(scope="module")
@@ -203,9 +203,9 @@ def test_a_pitch_off_the_profile_is_fitted_and_said():
 def test_verify_and_track_edge_pair_their_frames_with_the_calibrated_delay(profiles, run):
     from tactcal.drivers.sim import robot_from_url, sensor_from_url
     from tactcal.registry import DeviceContext
+    from tactcal.run.tracking import EdgeTracking
+    from tactcal.run.verification import Verification
     from tactcal.sim.world import SimWorld
-    from tactcal.tracking import EdgeTracking
-    from tactcal.verification import Verification
 
     rp, sp, pp = profiles
     ctx = DeviceContext(rp, sp, SimWorld(rp, sp, seed=0))

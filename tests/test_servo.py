@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from tactcal.kinematics import ArmModel
-from tactcal.servo import ServoGoal, TactileServo
-from tactcal.tactile import Contact
+from tactcal.perception.tactile import Contact
+from tactcal.run.servo import ServoGoal, TactileServo
 
 
 def test_capped_pivot_keeps_the_contact_point_still(profiles):

@@ -9,13 +9,13 @@ from tactcal.devices import ControlMode
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator
 from tactcal.kinematics import ArmModel
-from tactcal.pairing import PosePairing
-from tactcal.procedure import Calibration
+from tactcal.perception.pairing import PosePairing
+from tactcal.perception.tactile import NO_CONTACT, FeatureExtractor
 from tactcal.profile import load_procedure, load_robot, load_sensor
 from tactcal.recording import STATE_EVENT, EndOfRecording, McapRecorder, SessionEvent, open_session
 from tactcal.registry import DeviceContext, open_robot, open_sensor
+from tactcal.run.procedure import Calibration
 from tactcal.sim.world import SimWorld
-from tactcal.tactile import NO_CONTACT, FeatureExtractor
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from tactcal import sessions
 from tactcal.commands.common import print_recording
+from tactcal.recording import sessions
 
 
 def _rec(folder: Path, name: str, age_s: float) -> Path:

@@ -11,13 +11,13 @@ import pytest
 from tactcal.devices import ControlMode, RobotState, TactileFrame
 from tactcal.frames import inv_T, make_T
 from tactcal.kinematics import ArmModel
+from tactcal.perception.tactile import load_from_reading
 from tactcal.profile import KinematicAccuracy, ObjectParams
 from tactcal.sim.arm_errors import KinematicErrors, TrueArm, no_errors
 from tactcal.sim.foam import Foam, FoamParams
 from tactcal.sim.grasp import Grasp, SlipPlan, draw_slip
 from tactcal.sim.harsh import SHARP_TIP_RADIUS_M, describe
 from tactcal.sim.world import SimWorld
-from tactcal.tactile import load_from_reading
 
 
 @pytest.fixture(scope="module")

@@ -23,8 +23,8 @@ import pytest
 
 from tactcal.profile import load_robot, load_sensor
 from tactcal.recording import open_session
+from tactcal.result.toolframe import ToolFrame
 from tactcal.sim.world import SimWorld
-from tactcal.toolframe import ToolFrame
 
 ENTRY = [sys.executable, "-c", "from tactcal.cli import main; main()"]
 # a phase the run reaches with the arm in position mode, well before its end
@@ -188,7 +188,7 @@ def _cells_of(parent: int) -> list[int]:
 
 
 def test_handlers_replace_an_inherited_ignore_but_keep_nohup():
-    from tactcal.stopsignals import stop_on_signals
+    from tactcal.run.stopsignals import stop_on_signals
 
     old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGHUP)}
     try:
@@ -203,7 +203,7 @@ def test_handlers_replace_an_inherited_ignore_but_keep_nohup():
 
 
 def test_one_stop_request_and_none_inside_a_deferred_block():
-    from tactcal.stopsignals import StopRequest, deferred, stop_on_signals
+    from tactcal.run.stopsignals import StopRequest, deferred, stop_on_signals
 
     closed = []
     with pytest.raises(StopRequest) as exc, stop_on_signals():
@@ -215,7 +215,7 @@ def test_one_stop_request_and_none_inside_a_deferred_block():
 
 
 def test_an_error_inside_a_deferred_block_is_not_replaced_by_the_signal():
-    from tactcal.stopsignals import deferred, stop_on_signals
+    from tactcal.run.stopsignals import deferred, stop_on_signals
 
     with pytest.raises(RuntimeError, match="the fault"), stop_on_signals():
         with deferred():
@@ -227,7 +227,7 @@ def test_a_fault_on_its_way_out_is_not_replaced_by_the_close_after_it():
     """A signal noted while driving, then a fault before the next tick's poll: the close that
     follows (a deferred block in a ``finally``) must not turn the fault into the stop."""
     from tactcal.errors import SafetyStop
-    from tactcal.stopsignals import deferred, stop_on_signals
+    from tactcal.run.stopsignals import deferred, stop_on_signals
 
     closed = []
     with pytest.raises(SafetyStop, match="over-force"), stop_on_signals():
@@ -243,7 +243,7 @@ def test_a_fault_on_its_way_out_is_not_replaced_by_the_close_after_it():
 
 def test_a_failing_clean_up_after_a_stop_is_not_reported_as_the_stop():
     from tactcal.errors import Interrupted
-    from tactcal.stopsignals import StopRequest, stop_in
+    from tactcal.run.stopsignals import StopRequest, stop_in
 
     try:
         try:
@@ -259,7 +259,7 @@ def test_a_failing_clean_up_after_a_stop_is_not_reported_as_the_stop():
 
 def test_inside_the_loop_a_signal_waits_for_the_next_tick():
     """No exception at a random point while the arm is driven: poll() raises it."""
-    from tactcal.stopsignals import StopRequest, deferred, poll, stop_on_signals
+    from tactcal.run.stopsignals import StopRequest, deferred, poll, stop_on_signals
 
     with stop_on_signals(), deferred():
         poll()  # nothing yet
@@ -270,7 +270,7 @@ def test_inside_the_loop_a_signal_waits_for_the_next_tick():
 
 
 def test_a_stop_request_wrapped_by_c_code_is_still_found():
-    from tactcal.stopsignals import StopRequest, stop_in
+    from tactcal.run.stopsignals import StopRequest, stop_in
 
     try:
         try:

@@ -10,9 +10,7 @@ from hypothesis import strategies as st
 from tactcal.devices import ControlMode
 from tactcal.drivers.sim import SimRobot, SimSensor
 from tactcal.errors import InputError
-from tactcal.procedure import Calibration
-from tactcal.sim.world import SimWorld
-from tactcal.tactile import (
+from tactcal.perception.tactile import (
     FeatureExtractor,
     load_from_reading,
     polarity_problem,
@@ -21,6 +19,8 @@ from tactcal.tactile import (
     taxel_centres,
     taxel_to_metres,
 )
+from tactcal.run.procedure import Calibration
+from tactcal.sim.world import SimWorld
 
 
 def blob(profile, x, y, units=2000.0, sigma=0.004):

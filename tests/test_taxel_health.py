@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tactcal.perception.tactile import taxel_centres
+from tactcal.perception.taxel_health import MIN_FRAMES, TaxelHealth
 from tactcal.profile import load_sensor
-from tactcal.tactile import taxel_centres
-from tactcal.taxel_health import MIN_FRAMES, TaxelHealth
 
 SP = load_sensor("myrmex16")
 

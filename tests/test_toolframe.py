@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from tactcal.errors import InputError
 from tactcal.frames import R_from_rpy, make_T
-from tactcal.toolframe import ToolFrame, ToolFrameError, from_dict, load, rpy_exact
+from tactcal.result.toolframe import ToolFrame, ToolFrameError, from_dict, load, rpy_exact
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 short = st.floats(-0.8, 0.8, allow_nan=False)  # a tool is at most 1.5 m long

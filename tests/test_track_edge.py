@@ -14,14 +14,14 @@ from session_util import tool_in_3d_view
 
 from tactcal.devices import ControlMode
 from tactcal.errors import SafetyStop
-from tactcal.line_features import NO_LINE, LineContact
-from tactcal.primitives import Tick
+from tactcal.perception.line_features import NO_LINE, LineContact
+from tactcal.perception.tactile import NO_CONTACT
 from tactcal.profile import EdgeParams, load_procedure, load_robot, load_sensor
 from tactcal.registry import DeviceContext, open_robot, open_sensor
+from tactcal.result.toolframe import ToolFrame
+from tactcal.run.primitives import Tick
+from tactcal.run.tracking import EdgeTracking, FollowEdge
 from tactcal.sim.edge import EdgeWorld, edge_from_summary
-from tactcal.tactile import NO_CONTACT
-from tactcal.toolframe import ToolFrame
-from tactcal.tracking import EdgeTracking, FollowEdge
 
 SEED = 2
 

@@ -14,7 +14,7 @@ from _verify_helpers import calibrated, run_cli, verified, verified_calibrated
 from session_util import tool_in_3d_view
 
 from tactcal.frames import exp_so3
-from tactcal.toolframe import ToolFrame
+from tactcal.result.toolframe import ToolFrame
 
 SEED_A, SEED_B = 3, 1
 PHYSICAL = ("pivot drift", "tracking error", "chain error")

@@ -21,8 +21,8 @@ def _definitions(name: str) -> list[str]:
 
 @pytest.mark.parametrize("name,home", [
     ("Check", "tactcal/devices.py"),  # a health verdict: doctor's and a family's checks
-    ("check_frame", "tactcal/validity.py"),  # the gate: a frame the data do not support
-    ("tool_frame", "tactcal/toolframe.py"),  # a solve's frame, beside ToolFrame
+    ("check_frame", "tactcal/result/gate.py"),  # the gate: a frame the data do not support
+    ("tool_frame", "tactcal/result/toolframe.py"),  # a solve's frame, beside ToolFrame
 ])
 def test_one_definition(name: str, home: str) -> None:
     assert _definitions(name) == [home]

@@ -20,8 +20,8 @@ from rich.table import Table
 from tactcal.cli import bench_app
 from tactcal.console import plain_console
 from tactcal.errors import InputError
+from tactcal.perception.tactile import FeatureExtractor, load_from_reading, pressure_of
 from tactcal.profile import load_sensor
-from tactcal.tactile import FeatureExtractor, load_from_reading, pressure_of
 
 SENSOR_RATE_HZ = 1900.0
 GOAL_MULTIPLE = 25.0

@@ -25,7 +25,7 @@ profile's ``board`` among the sensors with 512 bytes of data (of the profile's
 number and topology (optional answers), set
 the profile's period, start streaming, then record ``baseline_frames``
 unloaded frames as the baseline before ``open()`` returns. Pressure is a frame's load above the
-baseline's (:func:`tactcal.tactile.pressure_of`): the module's readings fall under force
+baseline's (:func:`tactcal.perception.tactile.pressure_of`): the module's readings fall under force
 (the profile's ``reading``), so that is the baseline minus the reading.
 
 Safety: :meth:`AgniSensor.latest` and :meth:`AgniSensor.check` raise
@@ -213,7 +213,7 @@ class AgniSensor:
         self.serial_number: str | None = None
         self.topology: P.Topology | None = None
         self.baseline: np.ndarray | None = None  # float32 (rows, cols), the unloaded readings
-        self._base_load: np.ndarray | None = None  # the same in load units (tactcal.tactile)
+        self._base_load: np.ndarray | None = None  # the same in load units (tactcal.perception.tactile)
 
         self._port = None
         self._lock: PortLock | None = None

@@ -12,4 +12,5 @@ FAMILY = Family(
     robot_emulator="tactcal.drivers.franka.cell:start_robot_emulator",
     robot_checks="tactcal.drivers.franka.doctor:checks",
     robot_rows="tactcal.drivers.franka.doctor:rows",
+    tool_exports={"franka-desk": "tactcal.drivers.franka.desk:export"},  # endeffector-config.json
 )

@@ -28,7 +28,7 @@ centroid_bias_m: 0.0001   # centroid bias from the taxels' gain pattern: no aver
 pairing_delay_std_s: 0.002  # a frame's transfer delay no timestamp shows (1-sigma, docs/honesty.md)
 max_sensor_delay_s: 0.04   # the batch fits the delay behind the robot's clock; more is a timing fault (docs/honesty.md)
 contact_threshold: 25     # load units: a reading this far below its baseline
-region_growth: 1          # taxel rings added around the blob (see tactcal/tactile.py)
+region_growth: 1          # taxel rings added around the blob (see tactcal/perception/tactile.py)
 min_contact_force_n: 0.15
 period_s: 0.004           # 250 Hz, as the paper's robot loop
 baseline_frames: 50

@@ -19,7 +19,7 @@ error against the frame's covariance, and what the world drew: how honest
 the reported covariance is, and the verdict (frame written, warned, refused by
 the validity gate, stopped) and the coverage: the share of seeds whose frame
 is within 3.37 sigma or that were warned about, refused or stopped
-(:mod:`tactcal.verdict`; goals: coverage >= 95 %, every slip of 0.2 mm or more
+(:mod:`tactcal.result.coverage`; goals: coverage >= 95 %, every slip of 0.2 mm or more
 warned about or refused, every frame written without a warning within 0.5 mm
 and 0.3 deg). The realistic table has the same columns; its goals: every seed
 within 0.5 mm and 0.3 deg and within 3.37 sigma, at most one false alarm.
@@ -39,7 +39,7 @@ from tactcal import completion
 from tactcal.cli import bench_app
 from tactcal.commands.common import StepProgress, err, print_json
 from tactcal.frames import log_so3
-from tactcal.verdict import (
+from tactcal.result.coverage import (
     DELAY_WITHIN_S,
     MAHALANOBIS_99,
     SLIP_MUST_FLAG_M,

@@ -35,8 +35,8 @@ class ControlTick:
     def __init__(self, robot_profile, sensor_profile, procedure) -> None:
         from tactcal.estimators.pipeline import CalibrationEstimator
         from tactcal.kinematics import ArmModel
-        from tactcal.servo import ServoGoal, TactileServo
-        from tactcal.tactile import FeatureExtractor, taxel_centres
+        from tactcal.perception.tactile import FeatureExtractor, taxel_centres
+        from tactcal.run.servo import ServoGoal, TactileServo
 
         self.arm = ArmModel(robot_profile)
         self.features = FeatureExtractor(sensor_profile)
@@ -197,7 +197,7 @@ def bench_loop(
     if not 0 <= rt_priority <= 99:
         raise InputError(f"--rt-priority {rt_priority}: must be 0 (off) or 1..99")
     if rt_priority and not no_live:
-        from tactcal.realtime import enter_realtime, leave_realtime
+        from tactcal.run.realtime import enter_realtime, leave_realtime
 
         done, msg = enter_realtime(rt_priority)
         leave_realtime()

@@ -23,9 +23,9 @@ import typer
 from tactcal.cli import bench_app
 from tactcal.devices import ControlMode, RobotState, TactileFrame
 from tactcal.errors import InputError
+from tactcal.perception.tactile import FeatureExtractor
 from tactcal.profile import SensorProfile, load_sensor, validate_profile
 from tactcal.recording import McapRecorder, Session, SessionEvent, open_session
-from tactcal.tactile import FeatureExtractor
 
 
 def _say(text: str) -> None:
@@ -151,7 +151,7 @@ def bench_mcap_reader(path: Path) -> dict:
 def bench_reestimation(path: Path) -> dict:
     """Time ``calibrate --replay``'s work end to end on a recorded calibration."""
     from tactcal.profile import load_procedure, load_robot
-    from tactcal.reestimate import reestimate
+    from tactcal.run.reestimate import reestimate
 
     meta = open_session(path, partial_hint=_WHOLE).metadata
 

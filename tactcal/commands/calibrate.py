@@ -42,13 +42,13 @@ from tactcal.commands.common import (
 from tactcal.devices import RecordedSource
 from tactcal.errors import InputError, RefusedFrame, SafetyStop
 from tactcal.frames import make_T, rpy
-from tactcal.procedure import CalibrationResult
 from tactcal.profile import unused_on_reestimate
-from tactcal.run import Setup
+from tactcal.run.api import Setup
+from tactcal.run.procedure import CalibrationResult
 from tactcal.sim.process import cell_stats, start_sim_cell
 
 if TYPE_CHECKING:
-    from tactcal.toolframe import ToolFrame
+    from tactcal.result.toolframe import ToolFrame
 
 
 @app.command()
@@ -273,7 +273,7 @@ def _redo_hint(rec_path: str | None, rec_problem: str | None) -> str:
 
 def _check_report(report: Path | None, force: bool) -> None:
     if report is not None:
-        from tactcal.report import check_report_dir
+        from tactcal.result.report import check_report_dir
 
         check_report_dir(report, force)
         outputs.check_dir(report, "--report")
@@ -283,7 +283,7 @@ def _write_report(report: Path | None, result: CalibrationResult, truth: np.ndar
                   force: bool, redo: str = "") -> None:
     """After the frame is safe on disk: a plotting failure cannot lose it."""
     if report is not None:
-        from tactcal.report import write_calibration_report
+        from tactcal.result.report import write_calibration_report
 
         try:
             write_calibration_report(result, report, truth=truth, force=force)
@@ -296,7 +296,7 @@ def _write_report(report: Path | None, result: CalibrationResult, truth: np.ndar
 
 def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
             json_out: bool, report: Path | None = None) -> None:
-    from tactcal.reestimate import reestimate
+    from tactcal.run.reestimate import reestimate
 
     t0 = time.monotonic()
     shown: list[StepProgress] = []

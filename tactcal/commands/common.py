@@ -18,7 +18,7 @@ from tactcal import completion, console
 from tactcal.atomic import output_file
 from tactcal.errors import InputError
 from tactcal.frames import quat_xyzw, rotation_angle
-from tactcal.run import Setup, check_noise, check_seed, load_setup, open_devices, simulate
+from tactcal.run.api import Setup, check_noise, check_seed, load_setup, open_devices, simulate
 from tactcal.sim.world import SimWorld
 
 __all__ = ["Setup", "check_noise", "check_seed", "open_devices"]  # the run API's, for commands
@@ -59,7 +59,7 @@ OPT_FORCE_RECORD = typer.Option(False, "--force-record",
 
 if TYPE_CHECKING:
     from tactcal.recording import Session
-    from tactcal.toolframe import ToolFrame
+    from tactcal.result.toolframe import ToolFrame
 
 err = console.plain_console()  # text as it is: brackets in paths and values stay
 
@@ -79,12 +79,12 @@ def warn(text: str) -> None:
 
 def open_live_view(setup: Setup, foxglove: bool, address: str) -> None:
     """With --foxglove: start the live view before the run."""
-    from tactcal.live_view import parse_address
+    from tactcal.recording.live_view import parse_address
 
     host, port = parse_address(address)  # checked with or without --foxglove
     if not foxglove:
         return
-    from tactcal.live_view import FoxgloveView
+    from tactcal.recording.live_view import FoxgloveView
 
     view = FoxgloveView(host, port)
     setup.live = view
@@ -103,8 +103,7 @@ def session_path(record: Path | str | None, command: str) -> Path:
     history setting is checked now, before the run, not when it is pruned after it)."""
     if record is not None:
         return Path(record)
-    from tactcal import sessions
-    from tactcal.recording import default_session_path
+    from tactcal.recording import default_session_path, sessions
 
     sessions.keep_count()
     return default_session_path(command)
@@ -113,8 +112,7 @@ def session_path(record: Path | str | None, command: str) -> Path:
 def print_recording(path: str, problem: str | None) -> None:
     """The recording's line, then the sessions folder's history trimmed (default names in the
     default folder only)."""
-    from tactcal import sessions
-    from tactcal.recording import session_dir
+    from tactcal.recording import session_dir, sessions
 
     err.print(f"recording: {path}" + (" (incomplete)" if problem else ""))
     rec = Path(path)
@@ -252,8 +250,8 @@ def _jsonable(o):  # json hook
 
 
 def close_run(setup: Setup, recorder) -> str | None:  # a Recorder
-    """:func:`tactcal.run.close_run` with the CLI's warnings and recording line."""
-    from tactcal.run import close_run as close
+    """:func:`tactcal.run.api.close_run` with the CLI's warnings and recording line."""
+    from tactcal.run.api import close_run as close
 
     return close(setup, recorder, warn, print_recording)
 

@@ -22,9 +22,9 @@ from rich.text import Text
 from tactcal.console import stderr_console
 from tactcal.devices import sensor_stats
 from tactcal.health.sensor import sensor_context
+from tactcal.perception.tactile import Contact, FeatureExtractor
 from tactcal.profile import SensorProfile
 from tactcal.registry import DeviceContext, open_sensor
-from tactcal.tactile import Contact, FeatureExtractor
 
 REFRESH_S = 0.1
 _CELL = 5  # characters per taxel: a reading up to 4095 and a gap

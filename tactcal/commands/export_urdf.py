@@ -36,13 +36,6 @@ def export_urdf(
         None, "--for", metavar="NAME[:ARG]",
         help="Write the frame in a device family's own form instead of URDF (a controller's "
              "tool table line); --for help lists them.", autocompletion=completion.tool_exports),
-    franka_desk: bool = typer.Option(
-        False, "--franka-desk",
-        help="Write Desk's endeffector-config.json (the transform from Franka's flange, the "
-             "load from --robot-profile's franka.load_*) instead of URDF."),
-    robot_profile: str = typer.Option("fr3", "--robot-profile", metavar="PROFILE",
-                                      help="With --franka-desk: the profile with the tool's load.",
-                                      autocompletion=completion.robot_profiles),
     launch: bool = typer.Option(
         False, "--launch",
         help="Write a ROS 2 launch file that reads TOOL.yaml when it starts and publishes it "
@@ -67,16 +60,18 @@ def export_urdf(
              "unique per tool)."),
 ) -> None:
     """Export a calibrated tool frame as URDF; every URDF is checked by loading it back."""
-    from tactcal import toolframe, urdf_export  # Pinocchio is heavy: load it only here
     from tactcal.profile import load_sensor
+    from tactcal.result import (
+        toolframe,
+        urdf_export,  # Pinocchio is heavy: load it only here
+    )
 
     if target == "help":
         outputs.write_stdout(_targets_help())
         return
-    if sum([robot_urdf is not None, xacro, ros2_static_tf, target is not None, launch,
-            franka_desk]) > 1:
+    if sum([robot_urdf is not None, xacro, ros2_static_tf, target is not None, launch]) > 1:
         raise InputError("choose at most one of --robot-urdf, --xacro, --ros2-static-tf, "
-                         "--for, --launch, --franka-desk")
+                         "--for, --launch")
     export_fn = _target(target) if target is not None else None
     if output is not None:
         outputs.check_file(output, force, "-o")  # before any work, so nothing is done for nothing
@@ -89,9 +84,7 @@ def export_urdf(
                              "(letters, digits, underscore; not starting with a digit)")
         frame = dataclasses.replace(frame, parent_frame=parent)
 
-    if franka_desk:
-        text, summary = _franka_desk(frame, robot_profile)
-    elif launch:
+    if launch:
         text = urdf_export.launch_file(tool.resolve())
         summary = f"ROS 2 launch file reading {tool.resolve()}"
     elif export_fn is not None:
@@ -126,29 +119,6 @@ def export_urdf(
             raise outputs.OutputError(f"cannot write {output} ({outputs.save_failed(exc)}); "
                                       "nothing was written there") from None
         plain_console().print(f"wrote {output}: {summary}")
-
-
-def _franka_desk(frame, profile_name: str) -> tuple[str, str]:
-    """Desk's end-effector file, with the load from the robot profile's franka section."""
-    from tactcal import franka_desk
-    from tactcal.profile import load_robot
-
-    rp = load_robot(profile_name)
-    franka = getattr(rp, "franka", None)  # every profile has the section's defaults
-    if franka is None or "franka" not in rp.model_fields_set:
-        raise InputError(f"--robot-profile {profile_name}: not a Franka profile (no franka: "
-                         "section with the tool's load)")
-    if frame.parent_frame != rp.flange_link:
-        raise InputError(f"--franka-desk: the frame is in {frame.parent_frame}, Desk's "
-                         f"transformation is from Franka's flange {rp.flange_link} (--parent "
-                         "only renames it)")
-    if franka.load_mass_kg <= 0.0:
-        plain_console().print(f"warning: {profile_name}'s franka.load_mass_kg is 0: enter the "
-                              "tool's mass, centre of mass and inertia in Desk, or set them in "
-                              "the profile")
-    text = franka_desk.endeffector_config(frame.T, franka.load_mass_kg, franka.load_com_m,
-                                          franka.load_inertia_kgm2)
-    return text, "Desk endeffector-config.json"
 
 
 def _target(target: str):

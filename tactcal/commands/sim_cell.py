@@ -41,7 +41,7 @@ from tactcal.commands.common import (
 )
 from tactcal.errors import InputError
 from tactcal.profile import load_robot, load_sensor
-from tactcal.stopsignals import die_with_parent, parent_alive
+from tactcal.run.stopsignals import die_with_parent, parent_alive
 
 # options the emulator commands share
 OPT_REMOTE = typer.Option(None, "--remote", help="Where our robot driver listens, for a device "

@@ -38,9 +38,9 @@ from tactcal.commands.common import (
 from tactcal.commands.verify import _warn_other_world, require_flange_parent
 from tactcal.errors import InputError
 from tactcal.recording import NullRecorder
-from tactcal.run import command_line, open_recording
-from tactcal.toolframe import ToolFrame, load
-from tactcal.tracking import EdgeTracking, TrackResult
+from tactcal.result.toolframe import ToolFrame, load
+from tactcal.run.api import command_line, open_recording
+from tactcal.run.tracking import EdgeTracking, TrackResult
 
 CSV_HEADER = "t_s,x_m,y_m,z_m,pad_x_m,pad_y_m,line_angle_rad,force_n"
 
@@ -78,8 +78,8 @@ def _csv(result: TrackResult) -> str:
 def _png(result: TrackResult, edge, pad_m: tuple[float, float]) -> bytes:
     from matplotlib.figure import Figure
 
-    from tactcal.report import _pad
-    from tactcal.report import _png as png_bytes
+    from tactcal.result.report import _pad
+    from tactcal.result.report import _png as png_bytes
 
     fig = Figure(figsize=(14, 4.8))
     ax, ax_err, ax_pad = (fig.add_subplot(1, 3, i) for i in (1, 2, 3))

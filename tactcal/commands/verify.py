@@ -35,8 +35,8 @@ from tactcal.commands.common import (
     warn,
 )
 from tactcal.errors import InputError
-from tactcal.toolframe import ToolFrame, load
-from tactcal.verification import VerificationResult
+from tactcal.result.toolframe import ToolFrame, load
+from tactcal.run.verification import VerificationResult
 
 
 def require_flange_parent(frame: ToolFrame, setup: Setup, path: Path) -> None:
@@ -101,7 +101,7 @@ def verify(
     require_flange_parent(frame, setup, tool)
     # every output and every device URL is checked before any file is made or anything moves
     if report is not None:
-        from tactcal.report import check_report_dir
+        from tactcal.result.report import check_report_dir
 
         check_report_dir(report, force)
         outputs.check_dir(report, "--report")
@@ -124,7 +124,7 @@ def verify(
         result.add_truth(truth, setup.procedure.verify)  # the recorded truth
     _print_verdict(result, tool)
     if report is not None:
-        from tactcal.report import write_verification_report
+        from tactcal.result.report import write_verification_report
 
         try:
             write_verification_report(result, report, truth=truth, force=force)

@@ -39,6 +39,8 @@ from tactcal.estimators.solve import (  # noqa: F401 - re-exported: the run's an
 )
 from tactcal.estimators.translation import TranslationEstimator, regressor_target
 from tactcal.frames import Rz, frame_from_normal, rotation_angle
+from tactcal.perception.tactile import Contact, taxel_centres
+from tactcal.perception.taxel_health import EXCLUDE_PITCHES, FaultyTaxel
 from tactcal.phases import Phase
 from tactcal.profile import (
     EstimatorParams,
@@ -48,8 +50,6 @@ from tactcal.profile import (
     SensorProfile,
     TeachInParams,
 )
-from tactcal.tactile import Contact, taxel_centres
-from tactcal.taxel_health import EXCLUDE_PITCHES, FaultyTaxel
 
 CONTACT_PHASES = tuple(p.value for p in (Phase.SETTLE, Phase.EP1, Phase.EP2, Phase.EP3, Phase.GOTO))
 EDGE_MARGIN_M = 0.006  # blobs cut by the pad's edge bias their centroids: the batch skips them

@@ -22,8 +22,8 @@ import numpy as np
 
 from tactcal.devices import TactileSensor
 from tactcal.health.check import Check, Judged, Status
+from tactcal.perception.tactile import FeatureExtractor
 from tactcal.profile import MAX_CONTACT_FORCE_N, SensorProfile
-from tactcal.tactile import FeatureExtractor
 
 G_N_PER_KG = 9.80665  # standard gravity; a site's differs by < 0.3 %
 TOLERANCE = 0.25  # relative: the profile's force against the weight's

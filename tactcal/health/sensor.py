@@ -20,9 +20,9 @@ import numpy as np
 from tactcal.devices import Describes, HasBaseline, TactileSensor, sensor_stats
 from tactcal.errors import DeviceError, SafetyStop
 from tactcal.health.check import Check, Judged, Status, advice
+from tactcal.perception.tactile import FeatureExtractor, load_from_reading, polarity_problem
 from tactcal.profile import SensorProfile, load_sensor
 from tactcal.registry import DeviceContext, open_sensor, split_url
-from tactcal.tactile import FeatureExtractor, load_from_reading, polarity_problem
 
 RATE_TOLERANCE = 0.10
 CLOCK_TOLERANCE = 0.2  # a wrong timestamp unit is off by 10x or more

@@ -38,7 +38,7 @@ def state_from_record(d: dict) -> RobotState:
                       bool(d["power_on"]), str(d["error"]))
 
 if TYPE_CHECKING:
-    from tactcal.toolframe import ToolFrame
+    from tactcal.result.toolframe import ToolFrame
 
 
 class Recorder(Protocol):

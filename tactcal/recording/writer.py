@@ -61,10 +61,10 @@ from tactcal.recording.tftree import TfTree, Transform
 from tactcal.recording.tftree import quat_xyzw as _quat_xyzw
 
 if TYPE_CHECKING:
-    from tactcal.live_view import LiveView
     from tactcal.profile import RobotProfile
-    from tactcal.toolframe import ToolFrame
-    from tactcal.urdf_export import PadBox
+    from tactcal.recording.live_view import LiveView
+    from tactcal.result.toolframe import ToolFrame
+    from tactcal.result.urdf_export import PadBox
 
 TF_INTERVAL_S = 0.02  # /tf at 50 Hz of the run's clock: smooth in a 3D view, 1/50 of the ticks
 _DISPLAY_MIN_SPAN = 64  # raw counts: a flat, unloaded frame stays dark in the display image
@@ -560,7 +560,7 @@ class McapRecorder:
             _, T, parent, child, frame = item
             ns = self._log_ns
             if self._urdf_path is not None:
-                from tactcal.urdf_export import merge
+                from tactcal.result.urdf_export import merge
 
                 self._put(TOPIC_DESCRIPTION, ns, cdr.STRING.encode(
                     merge(frame, self._urdf_path, pad=self._pad)))

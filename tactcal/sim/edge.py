@@ -24,9 +24,9 @@ from __future__ import annotations
 import numpy as np
 
 from tactcal.frames import exp_so3
+from tactcal.perception.tactile import reading_from_load
 from tactcal.profile import ObjectParams, RobotProfile, SensorProfile
 from tactcal.sim.world import SimWorld
-from tactcal.tactile import reading_from_load
 
 EDGE_SHAPES = ("straight", "arc", "s-curve")
 LINE_WIDTH_M = 0.008  # the foam's effective width under a line (the blob's 2 sigma)

@@ -34,13 +34,13 @@ from scipy.spatial.transform import Rotation
 from tactcal.devices import ControlMode
 from tactcal.frames import exp_so3, inv_T, make_T
 from tactcal.kinematics import ArmModel
+from tactcal.perception.tactile import reading_from_load, taxel_centres
 from tactcal.profile import ObjectParams, RobotProfile, SensorProfile
 from tactcal.sim.arm_errors import TrueArm, flange_error
 from tactcal.sim.foam import Foam, FoamParams
 from tactcal.sim.grasp import Grasp, SlipPlan
 from tactcal.sim.harsh import LATENCY_MAX_S, HarshDraws, draw_harsh, keep_only, parse_effects
 from tactcal.sim.taxel_faults import apply_to_pad
-from tactcal.tactile import reading_from_load, taxel_centres
 from tactcal.warmup import warm_up
 
 NOISE_MODELS = ("none", "paper", "realistic", "harsh")  # and harsh:EFFECT,... (sim.harsh)

@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tactcal.kinematics import ArmModel, bound_command, dls_velocity
+from tactcal.perception.tactile import Contact
 from tactcal.profile import RobotProfile, ServoParams
-from tactcal.tactile import Contact
 
 
 @dataclass

@@ -12,7 +12,7 @@ back to monitor mode holding its measured position, the fault is recorded,
 and :class:`SafetyStop` says what happened and what to do.
 
 A run subclasses :class:`TickLoop`, gives it the sink that observes the run
-(through :class:`tactcal.observation.Observer`, the same path offline
+(through :class:`tactcal.perception.observation.Observer`, the same path offline
 re-estimation takes) and fills in ``_tool`` (the tool frame the servo steers
 with).
 """
@@ -37,14 +37,14 @@ from tactcal.devices import (
 )
 from tactcal.errors import ContactLost, DeviceError, InputError, Interrupted, SafetyStop
 from tactcal.kinematics import ArmModel
-from tactcal.observation import Observer, PhaseSink
+from tactcal.perception.observation import Observer, PhaseSink
+from tactcal.perception.tactile import Contact, load_from_reading, polarity_problem
 from tactcal.phases import Phase
-from tactcal.primitives import GotoContact, Primitive, Tick
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import STATE_EVENT, NullRecorder, Recorder, state_record
-from tactcal.servo import TactileServo
-from tactcal.stopsignals import deferred, poll, what_stopped
-from tactcal.tactile import Contact, load_from_reading, polarity_problem
+from tactcal.run.primitives import GotoContact, Primitive, Tick
+from tactcal.run.servo import TactileServo
+from tactcal.run.stopsignals import deferred, poll, what_stopped
 from tactcal.warmup import warm_up
 
 
@@ -171,7 +171,7 @@ class TickLoop:
         try:
             with deferred():  # a stop signal is raised by the next tick's poll(), not anywhere
                 sequence()
-        except KeyboardInterrupt as exc:  # a StopRequest too (tactcal.stopsignals)
+        except KeyboardInterrupt as exc:  # a StopRequest too (tactcal.run.stopsignals)
             what, code = what_stopped(exc)
             self._safe_stop(what)
             raise Interrupted(f"{what}: the arm holds its position in monitor mode; the "

@@ -164,7 +164,7 @@ def _fmt_pose(R: np.ndarray, r: np.ndarray) -> str:
 
 def write_calibration_report(result, out_dir: Path, truth: np.ndarray | None = None,
                              force: bool = False) -> list[Path]:
-    """Plots and report.md for a :class:`tactcal.procedure.CalibrationResult`."""
+    """Plots and report.md for a :class:`tactcal.run.procedure.CalibrationResult`."""
     out_dir = Path(out_dir)
     check_report_dir(out_dir, force)
     est = result.estimator
@@ -194,7 +194,7 @@ def write_calibration_report(result, out_dir: Path, truth: np.ndarray | None = N
 
 def _page(files: dict[str, bytes | str], title: str) -> str:
     """report.html: report.md with its plots inlined (one file to pass on)."""
-    from tactcal.report_html import to_html
+    from tactcal.result.report_html import to_html
 
     images = {k: v for k, v in files.items() if isinstance(v, bytes)}
     return to_html(str(files["report.md"]), images, title)
@@ -353,7 +353,7 @@ def _chain_figure(result, filt: int) -> Figure:
 
 def write_verification_report(result, out_dir: Path, truth: np.ndarray | None = None,
                               force: bool = False) -> list[Path]:
-    """Plots and report.md for a :class:`tactcal.verification.VerificationResult`."""
+    """Plots and report.md for a :class:`tactcal.run.verification.VerificationResult`."""
     out_dir = Path(out_dir)
     check_report_dir(out_dir, force)
     sides = result.tracking.get("sides", [])

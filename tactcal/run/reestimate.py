@@ -2,10 +2,10 @@
 
 The recorded ticks (measured joints, the taxel frame each tick used) and the
 recorded phase boundaries are fed to :class:`CalibrationEstimator` in their
-recorded order through the live loop's :class:`tactcal.observation.Observer`,
+recorded order through the live loop's :class:`tactcal.perception.observation.Observer`,
 exactly as the live run fed them, so a simulated session with
 the same procedure gives the identical frame, bit for bit. The same validity
-gate as the live run's holds (:mod:`tactcal.validity`): a recording of a run
+gate as the live run's holds (:mod:`tactcal.result.gate`): a recording of a run
 that did not end normally (a safe stop, Ctrl-C, a file cut short even when read
 with ``--partial``) or of ``tactcal verify`` gives no frame. Procedure
 overrides (``--set estimators.gamma_r=2``) change the estimators, not the
@@ -22,11 +22,11 @@ from tactcal.errors import RefusedFrame
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.kinematics import ArmModel
-from tactcal.observation import Observer
+from tactcal.perception.observation import Observer
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import SessionEvent, open_session
-from tactcal.toolframe import ToolFrame, tool_frame
-from tactcal.validity import check_calibration_recording, check_frame, check_session, session_end
+from tactcal.result.gate import check_calibration_recording, check_frame, check_session, session_end
+from tactcal.result.toolframe import ToolFrame, tool_frame
 
 PROGRESS_TICKS = 500  # how often ``progress`` hears of the ticks done (2 s of a 4 ms run)
 

@@ -2,7 +2,7 @@
 
 The first of these signals becomes one :class:`StopRequest`, a
 ``KeyboardInterrupt``: every place that already brings the arm to a safe stop
-on Ctrl-C (:meth:`tactcal.loop.TickLoop._execute`, the FRI driver's hold, the
+on Ctrl-C (:meth:`tactcal.run.loop.TickLoop._execute`, the FRI driver's hold, the
 recording's close) handles the others the same way. Later signals only say
 that the stop is under way: a second Ctrl-C must not cut the stop or the
 recording's footer short (SIGKILL still ends the process at once).

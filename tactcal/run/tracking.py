@@ -5,7 +5,7 @@
 
 The servo steers with the tool frame under test (the YAML's ``e_R_s``,
 ``r_es``), never with anything the simulator knows. Following the edge, each
-tick (line features of :mod:`tactcal.line_features`, low-passed):
+tick (line features of :mod:`tactcal.perception.line_features`, low-passed):
 
 - force: the servo's Eq. 2 holds ``f_des`` along the calibrated normal;
 - centring: the pad moves towards the line, ``v_s += k_offset * offset * n_line``
@@ -45,15 +45,15 @@ from tactcal.devices import ControlMode, Robot, RobotState, TactileFrame, Tactil
 from tactcal.errors import ContactLost, SafetyStop
 from tactcal.frames import rotation_angle
 from tactcal.kinematics import ArmModel
-from tactcal.line_features import NO_LINE, LineContact, LineExtractor, LineFilter
-from tactcal.loop import Reporter, TickLoop
+from tactcal.perception.line_features import NO_LINE, LineContact, LineExtractor, LineFilter
+from tactcal.perception.tactile import Contact
 from tactcal.phases import Phase
-from tactcal.primitives import Hold, Primitive, Retreat, Tick
 from tactcal.profile import EdgeParams, ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import Recorder
-from tactcal.servo import ServoGoal
-from tactcal.tactile import Contact
-from tactcal.toolframe import ToolFrame, check_translation
+from tactcal.result.toolframe import ToolFrame, check_translation
+from tactcal.run.loop import Reporter, TickLoop
+from tactcal.run.primitives import Hold, Primitive, Retreat, Tick
+from tactcal.run.servo import ServoGoal
 
 PHASE_TEXT = {
     Phase.APPROACH: "Approach: moving the pad along the calibrated normal onto the edge",
@@ -236,7 +236,7 @@ class EdgeTracking(TickLoop):
                  robot_profile: RobotProfile, sensor_profile: SensorProfile,
                  procedure: ProcedureProfile, recorder: Recorder | None = None,
                  reporter: Reporter | None = None, arm: ArmModel | None = None) -> None:
-        # the run observes itself (tactcal.observation.PhaseSink): begin / observe / end below
+        # the run observes itself (tactcal.perception.observation.PhaseSink): begin / observe / end below
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self,
                          recorder=recorder, reporter=reporter, arm=arm)
         check_translation(frame.translation)

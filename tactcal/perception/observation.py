@@ -1,10 +1,10 @@
 """The one way measurements reach an estimator, live and offline.
 
 Per tick: the contact features of the taxel frame the tick used (Eq. 1), and
-the flange pose of the instant that frame was sampled (:mod:`tactcal.pairing`),
+the flange pose of the instant that frame was sampled (:mod:`tactcal.perception.pairing`),
 handed to a :class:`PhaseSink` between its ``begin(phase)`` and ``end()``. The
-live tick loop (:mod:`tactcal.loop`, also when its devices are ``replay://``
-drivers) and offline re-estimation (:mod:`tactcal.reestimate`) both feed an
+live tick loop (:mod:`tactcal.run.loop`, also when its devices are ``replay://``
+drivers) and offline re-estimation (:mod:`tactcal.run.reestimate`) both feed an
 :class:`Observer`, so a recording gives the live run's numbers bit for bit.
 """
 
@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from tactcal.devices import TactileFrame
-from tactcal.pairing import PosePairing
+from tactcal.perception.pairing import PosePairing
+from tactcal.perception.tactile import NO_CONTACT, Contact, FeatureExtractor
+from tactcal.perception.taxel_health import TaxelHealth
 from tactcal.phases import Phase
 from tactcal.profile import SensorProfile
-from tactcal.tactile import NO_CONTACT, Contact, FeatureExtractor
-from tactcal.taxel_health import TaxelHealth
 
 if TYPE_CHECKING:  # the recording reader's lean frame; the loop does not import the reader
     from tactcal.recording import FrameSample

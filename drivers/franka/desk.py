@@ -13,8 +13,12 @@ and inertia are the load tactcal does not measure: the robot profile's ``franka.
 from __future__ import annotations
 
 import json
+import sys
+from typing import Any
 
 import numpy as np
+
+from tactcal.devices import InputError, load_robot
 
 EE_ID = "tactcal-tactile-tool"
 EE_NAME = "Tactile tool (tactcal)"
@@ -37,3 +41,23 @@ def endeffector_config(T: np.ndarray, mass_kg: float, com_m: list[float],
            "centerOfMass": [float(v) for v in com_m], "transformation": column_major(T),
            "inertia": column_major(inertia)}
     return json.dumps(doc, indent=2) + "\n"
+
+
+def export(frame: Any, arg: str) -> str:
+    """Desk's endeffector-config.json (ARG: the robot profile with the tool's load, fr3 if none)."""
+    profile_name = arg or "fr3"
+    rp = load_robot(profile_name)
+    franka = getattr(rp, "franka", None)  # every profile has the section's defaults
+    if franka is None or "franka" not in rp.model_fields_set:
+        raise InputError(f"--for franka-desk:{profile_name}: not a Franka profile (no franka: "
+                         "section with the tool's load)")
+    if frame.parent_frame != rp.flange_link:
+        raise InputError(f"--for franka-desk: the frame is in {frame.parent_frame}, Desk's "
+                         f"transformation is from Franka's flange {rp.flange_link} (--parent "
+                         "only renames it)")
+    if franka.load_mass_kg <= 0.0:
+        sys.stderr.write(f"warning: {profile_name}'s franka.load_mass_kg is 0: enter the "
+                         "tool's mass, centre of mass and inertia in Desk, or set them in "
+                         "the profile\n")
+    return endeffector_config(frame.T, franka.load_mass_kg, franka.load_com_m,
+                              franka.load_inertia_kgm2)

@@ -1,6 +1,6 @@
 """``report.html``: the report's Markdown as one self-contained page, its plots inlined.
 
-The page is made from ``report.md`` itself (the subset :mod:`tactcal.report` writes:
+The page is made from ``report.md`` itself (the subset :mod:`tactcal.result.report` writes:
 headings, paragraphs, bullet lists, pipe tables, bold, code, links and images of the plots),
 so the two never say different things; each plot is embedded as a ``data:`` URI, so the page
 can be mailed or attached to a ticket alone. Every text is HTML-escaped.

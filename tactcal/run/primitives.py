@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tactcal.perception.tactile import Contact, taxel_to_metres
 from tactcal.phases import Phase
 from tactcal.profile import EP1Params, EP2Params, EP3Params, SensorProfile
-from tactcal.servo import ServoGoal
-from tactcal.tactile import Contact, taxel_to_metres
+from tactcal.run.servo import ServoGoal
 
 
 @dataclass

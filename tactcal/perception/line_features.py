@@ -2,7 +2,7 @@
 
 An edge pressed into the pad gives an elongated pressure region. Its image
 moments (pressure-weighted, over the heaviest 8-connected region above the
-threshold, grown like the point contact's region in :mod:`tactcal.tactile`)
+threshold, grown like the point contact's region in :mod:`tactcal.perception.tactile`)
 give the line's direction: the principal axis of the second central moments,
 ``theta = atan2(2 mu11, mu20 - mu02) / 2``. A curved edge's mean lies off the
 edge by up to the sagitta of the arc on the pad (6 mm for a 12 cm radius over
@@ -23,8 +23,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy import ndimage
 
+from tactcal.perception.tactile import taxel_centres
 from tactcal.profile import SensorProfile
-from tactcal.tactile import taxel_centres
 
 MIN_ELONGATION = 2.0  # ratio of the principal moments below which the region is no line
 _EIGHT = np.ones((3, 3), bool)

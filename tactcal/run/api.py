@@ -11,8 +11,8 @@ The command line is a thin layer over this module; tests and Python users call i
 One calibration, in order: :func:`load_setup` (profiles) -> :func:`simulate` (simulation only)
 -> :func:`calibrate`, which opens the recording (:func:`open_recording`: metadata and the
 simulated truth, made here for every command), opens both devices through the registry,
-runs :class:`tactcal.procedure.Calibration` (the tick loop of :mod:`tactcal.loop`, whose
-:class:`tactcal.observation.Observer` feeds the estimators), closes everything, and puts
+runs :class:`tactcal.run.procedure.Calibration` (the tick loop of :mod:`tactcal.run.loop`, whose
+:class:`tactcal.perception.observation.Observer` feeds the estimators), closes everything, and puts
 the provenance on the frame.
 """
 
@@ -46,11 +46,11 @@ from tactcal.registry import DeviceContext, open_robot, open_sensor
 from tactcal.sim.world import NOISE_MODELS, SimWorld, noise_model
 
 if TYPE_CHECKING:  # the run's modules load when a run starts (the CLI's other commands need none)
-    from tactcal.live_view import LiveView
-    from tactcal.loop import Reporter
-    from tactcal.procedure import CalibrationResult
-    from tactcal.toolframe import ToolFrame
-    from tactcal.verification import VerificationResult
+    from tactcal.recording.live_view import LiveView
+    from tactcal.result.toolframe import ToolFrame
+    from tactcal.run.loop import Reporter
+    from tactcal.run.procedure import CalibrationResult
+    from tactcal.run.verification import VerificationResult
 
 
 def _stderr(text: str) -> None:
@@ -114,7 +114,7 @@ def simulate(setup: Setup, seed: int = 0, noise: str = "realistic",
     check_noise(noise)
     true_tool = None
     if sim_tool is not None:
-        from tactcal.toolframe import load
+        from tactcal.result.toolframe import load
 
         true_tool = load(sim_tool).T
     setup.world = SimWorld(setup.robot_profile, setup.sensor_profile, seed=seed, noise=noise,
@@ -148,7 +148,7 @@ def open_recording(path: str | Path, force_record: bool, setup: Setup, command: 
     the frame a run uses (verify, track-edge), on /tf_static and /robot_description."""
     from tactcal.kinematics import ArmModel
     from tactcal.recording import McapRecorder
-    from tactcal.urdf_export import PadBox
+    from tactcal.result.urdf_export import PadBox
 
     # the URDF with the tool carries the pad, as export-urdf's default writes it
     rec = McapRecorder(path, force=force_record, joint_names=setup.robot_profile.joints,
@@ -174,7 +174,7 @@ def close_run(setup: Setup, rec: Recorder, warn: Callable[[str], None] = _stderr
     came meanwhile). A recording that failed (a full disk) costs the run nothing: it is a
     warning, and the text is returned for the frame's provenance."""
     from tactcal.recording import RecordingError
-    from tactcal.stopsignals import deferred
+    from tactcal.run.stopsignals import deferred
 
     with deferred():  # a stop signal now must not leave the recording without its footer
         try:
@@ -231,7 +231,7 @@ def calibrate(setup: Setup, robot_url: str, sensor_url: str, *, recording: str |
               on_recording: Callable[[str, str | None], None] | None = None) -> CalibrationRun:
     """One calibration over the devices at the URLs, recorded to ``recording`` (None: not
     recorded). Devices and emulators are closed at the end, also on a fault."""
-    from tactcal.procedure import Calibration
+    from tactcal.run.procedure import Calibration
 
     command = command if command is not None else command_line()
     if recording is not None:
@@ -292,7 +292,7 @@ def verify(setup: Setup, frame: ToolFrame, robot_url: str, sensor_url: str, *,
            on_recording: Callable[[str, str | None], None] | None = None) -> VerificationRun:
     """The verification of ``frame`` over the devices at the URLs (the simulated truth added
     in simulation), recorded to ``recording`` (None: not recorded)."""
-    from tactcal.verification import Verification
+    from tactcal.run.verification import Verification
 
     command = command if command is not None else command_line()
     if recording is not None:

@@ -20,7 +20,7 @@ File format ``tactcal/tool_frame`` version 1::
 
 Loading::
 
-    from tactcal.toolframe import load
+    from tactcal.result.toolframe import load
     tf = load("tool.yaml")        # raises ToolFrameError (an InputError) on a bad file
     tf.T                          # 4 x 4 e_T_s (from translation_m and quaternion_xyzw)
     tf.covariance                 # 6 x 6, REP-103 order

@@ -29,7 +29,7 @@ import numpy as np
 from tactcal.errors import InputError, TactcalError
 from tactcal.frames import R_from_quat
 from tactcal.profile import SensorProfile
-from tactcal.toolframe import ToolFrame, rpy_exact, valid_name
+from tactcal.result.toolframe import ToolFrame, rpy_exact, valid_name
 
 CHECK_TOL = 1e-9  # largest |entry| of the 4 x 4 difference (rotation and metres)
 XACRO_NS = "http://www.ros.org/wiki/xacro"

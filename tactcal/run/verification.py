@@ -50,14 +50,14 @@ from tactcal.devices import ControlMode, Robot, TactileSensor
 from tactcal.errors import ContactLost
 from tactcal.frames import exp_so3, log_so3, rotation_angle
 from tactcal.kinematics import ArmModel
-from tactcal.loop import Reporter, TickLoop
+from tactcal.perception.tactile import Contact, taxel_to_metres
 from tactcal.phases import Phase
-from tactcal.primitives import Hold, Primitive, Retreat, TeachIn, Tick
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile, VerifyParams
 from tactcal.recording import Recorder
-from tactcal.servo import ServoGoal
-from tactcal.tactile import Contact, taxel_to_metres
-from tactcal.toolframe import ToolFrame, check_translation
+from tactcal.result.toolframe import ToolFrame, check_translation
+from tactcal.run.loop import Reporter, TickLoop
+from tactcal.run.primitives import Hold, Primitive, Retreat, TeachIn, Tick
+from tactcal.run.servo import ServoGoal
 
 PHASE_TEXT = {
     Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches, then let go",
@@ -358,7 +358,7 @@ class VerificationResult:
 
 class _Samples:
     """Every tick's flange pose and contact, preallocated (grows by doubling): verify's sink
-    (:class:`tactcal.observation.PhaseSink`)."""
+    (:class:`tactcal.perception.observation.PhaseSink`)."""
 
     def __init__(self, compliance: float, cap: int = 1 << 14) -> None:
         self.compliance = compliance

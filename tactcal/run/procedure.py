@@ -7,9 +7,9 @@
     -> retreat -> batch refinement -> ToolFrame
 
 The tick itself (sense, safety checks, servo, command, record) and the safe
-stop on every fault live in :mod:`tactcal.loop`, shared with the
+stop on every fault live in :mod:`tactcal.run.loop`, shared with the
 verification; here the estimator observes every tick (it is the loop's sink,
-fed through :class:`tactcal.observation.Observer`) and the servo steers with
+fed through :class:`tactcal.perception.observation.Observer`) and the servo steers with
 its current estimate.
 """
 
@@ -28,13 +28,13 @@ from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.frames import rotation_angle
 from tactcal.kinematics import ArmModel
-from tactcal.loop import QuietReporter, Reporter, TickLoop
 from tactcal.phases import Phase
-from tactcal.primitives import EP1, EP2, EP3, Hold, Primitive, Retreat, TeachIn
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import Recorder
-from tactcal.toolframe import ToolFrame, tool_frame
-from tactcal.validity import check_frame
+from tactcal.result.gate import check_frame
+from tactcal.result.toolframe import ToolFrame, tool_frame
+from tactcal.run.loop import QuietReporter, Reporter, TickLoop
+from tactcal.run.primitives import EP1, EP2, EP3, Hold, Primitive, Retreat, TeachIn
 
 __all__ = ["Calibration", "CalibrationResult", "QuietReporter", "Reporter", "PHASE_TEXT"]
 
