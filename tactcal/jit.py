@@ -31,8 +31,8 @@ _children: list[subprocess.Popen] = []
 # (tactcal.warmup.PARTS) in the command's own process meanwhile: two cores, both busy
 BACKGROUND_PARTS = ("signals",)
 # the sources of the loop kernels: a change to any of them makes the marker another
-KERNEL_SOURCES = ("jit.py", "warmup.py", "kinematics.py", "pairing.py", "tactile.py",
-                  "estimators/signals.py")
+KERNEL_SOURCES = ("jit.py", "warmup.py", "kinematics.py", "perception/pairing.py",
+                  "perception/tactile.py", "estimators/signals.py")
 BACKGROUND_TIMEOUT_S = 300.0
 
 

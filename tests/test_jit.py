@@ -106,3 +106,10 @@ def test_no_cache_starts_no_background_compile(monkeypatch) -> None:
     monkeypatch.setattr(jit, "_children", [])
     jit.compile_in_background()
     assert jit._children == []
+
+
+def test_every_kernel_source_the_cache_marker_names_exists() -> None:
+    # a moved module would otherwise read as "missing" forever, and a change to it would
+    # leave a stale cache marked valid
+    here = Path(jit.__file__).parent
+    assert [n for n in jit.KERNEL_SOURCES if not (here / n).is_file()] == []
