@@ -89,6 +89,6 @@ def test_export_urdf_prints_the_line(monkeypatch, capsys, tmp_path) -> None:
                            "--xacro")
     assert code == 2 and "at most one of" in err
     code, out, _ = run_cli(monkeypatch, capsys, "export-urdf", tool, "--for", "help")
-    assert code == 0 and out.startswith("krc-tool: TOOL_DATA[N]")
+    assert code == 0 and "\nkrc-tool: TOOL_DATA[N]" in "\n" + out and "franka-desk: " in out
     code, _, err = run_cli(monkeypatch, capsys, "export-urdf", tool, "--for", "abb-tool:1")
     assert code == 2 and "no such export; the installed ones: krc-tool" in err
