@@ -18,8 +18,8 @@ from tactcal.profile import load_procedure, load_robot, load_sensor
 
 def test_the_solve_imports_no_online_estimator_and_no_live_loop():
     code = ("import sys, tactcal.estimators.solve; print(' '.join(m for m in sys.modules if m in "
-            "('tactcal.estimators.pipeline', 'tactcal.observation', 'tactcal.loop', "
-            "'tactcal.procedure')))")
+            "('tactcal.estimators.pipeline', 'tactcal.perception.observation', 'tactcal.run.loop', "
+            "'tactcal.run.procedure')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 
@@ -43,7 +43,7 @@ def test_the_gate_judges_the_capture_and_its_frame():
     import pytest
 
     from tactcal.errors import RefusedFrame
-    from tactcal.validity import check_frame
+    from tactcal.result.gate import check_frame
 
     result, _ = calibrated(3)
     est, pp = result.estimator, load_procedure("default")

@@ -15,8 +15,8 @@ from tactcal import jit
 from tactcal.warmup import warm_up
 
 # the modules whose kernels run inside the loops (live ticks, emulators)
-LOOP_MODULES = ["tactcal.kinematics", "tactcal.estimators.signals", "tactcal.pairing",
-                "tactcal.tactile"]
+LOOP_MODULES = ["tactcal.kinematics", "tactcal.estimators.signals", "tactcal.perception.pairing",
+                "tactcal.perception.tactile"]
 HELPERS = {"_slope_into", "_log_so3"}  # called only from other kernels, compiled within them
 
 
@@ -52,7 +52,7 @@ print(misses)
 
 
 # the modules of the part a child compiles (jit.BACKGROUND_PARTS: "signals")
-BACKGROUND_MODULES = ["tactcal.estimators.signals", "tactcal.tactile"]
+BACKGROUND_MODULES = ["tactcal.estimators.signals", "tactcal.perception.tactile"]
 
 
 def test_a_fresh_cache_is_filled_in_the_background(tmp_path: Path) -> None:
@@ -106,3 +106,10 @@ def test_no_cache_starts_no_background_compile(monkeypatch) -> None:
     monkeypatch.setattr(jit, "_children", [])
     jit.compile_in_background()
     assert jit._children == []
+
+
+def test_every_kernel_source_the_cache_marker_names_exists() -> None:
+    # a moved module would otherwise read as "missing" forever, and a change to it would
+    # leave a stale cache marked valid
+    here = Path(jit.__file__).parent
+    assert [n for n in jit.KERNEL_SOURCES if not (here / n).is_file()] == []
