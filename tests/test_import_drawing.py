@@ -19,21 +19,26 @@ from tactcal import devices, registry
 
 ROOT = Path(__file__).parents[1]
 
-# The allowed order, top to bottom: a stage may import the stages below it (and itself), never
-# one above. The command line is the top; the shared modules are the floor.
+# The allowed order, top to bottom, in tiers: a stage may import the stages of the tiers below
+# it (and itself), never one above and never one beside it. The chain the method reads is the
+# command line -> run -> recording -> result -> estimators -> perception -> the shared modules;
+# the others sit where their imports put them.
 ORDER = (
-    "command line",  # cli.py, __main__.py, completion.py, commands/, a family's own commands
-    "health",  # doctor's checks
-    "drivers",  # drivers/: the device families and the core's sim and replay drivers
-    "run",  # the live run, verification, tracking, re-estimation
-    "sim",  # the simulated world (the sim driver's and the emulators')
-    "recording",  # the record
-    "result",  # the gate, the frame, its exports and report
-    "warmup",  # warmup.py: compiles the estimators' and perception's kernels before a run
-    "estimators",
-    "perception",
-    "shared",  # the other top-level modules: profiles, devices, registry, kinematics, frames, ...
+    ("command line",),  # cli.py, __main__.py, completion.py, commands/, a family's own commands
+    # drivers/: the device families and the core's sim and replay drivers; above the run, whose
+    # real-time clock and stop signals a driver takes through devices' lent names
+    ("drivers",),
+    ("run",  # the live run, verification, tracking, re-estimation
+     "health"),  # doctor's checks: they open a simulated world, never the run
+    ("recording",  # the record
+     "sim"),  # the simulated world (the sim driver's and the emulators')
+    ("result",  # the gate, the frame, its exports and report
+     "warmup"),  # warmup.py: compiles the estimators' and perception's kernels before a run
+    ("estimators",),
+    ("perception",),
+    ("shared",),  # the other top-level modules: profiles, devices, registry, kinematics, ...
 )
+RANK = {s: i for i, tier in enumerate(ORDER) for s in tier}
 TOP = {"cli": "command line", "__main__": "command line", "completion": "command line",
        "warmup": "warmup"}
 FOLDERS = {"commands": "command line", "health": "health", "run": "run", "sim": "sim",
@@ -178,18 +183,32 @@ def _circles(nodes: set[str], arrows) -> list[list[str]]:
 
 def test_every_stage_of_the_drawing_is_in_the_stated_order():
     stage, _ = drawing()
-    assert set(stage.values()) <= set(ORDER)
+    assert set(stage.values()) <= set(RANK)
     # the stages the layout has as folders are all there
     assert {"run/", "perception/", "estimators/", "result/", "recording/", "health/", "sim/",
             "commands/", "drivers/fri", "drivers/agni"} <= set(stage)
 
 
-def test_no_arrow_points_back_up():
+def _against_the_order(stage: dict[str, str], arrows) -> list[str]:
+    """The arrows up a tier or across to a stage beside (the same stage's nodes may import each
+    other: the circle test watches them)."""
+    return [f"{a} ({stage[a]}) -> {b} ({stage[b]}): {where[0]}"
+            for (a, b), where in sorted(arrows.items())
+            if RANK[stage[b]] < RANK[stage[a]]
+            or (RANK[stage[b]] == RANK[stage[a]] and stage[b] != stage[a])]
+
+
+def test_no_arrow_points_back_up_or_across():
     stage, arrows = drawing()
-    rank = {s: i for i, s in enumerate(ORDER)}
-    up = [f"{a} ({stage[a]}) -> {b} ({stage[b]}): {where[0]}"
-          for (a, b), where in sorted(arrows.items()) if rank[stage[b]] < rank[stage[a]]]
-    assert up == []
+    assert _against_the_order(stage, arrows) == []
+
+
+def test_an_arrow_up_or_across_is_seen():
+    stage = {"perception/": "perception", "run/": "run", "health/": "health", "cli": "command line"}
+    arrows = {("perception/", "run/"): ["up"], ("run/", "health/"): ["across"],
+              ("cli", "run/"): ["down"]}
+    assert [line.split(":")[0] for line in _against_the_order(stage, arrows)] == [
+        "perception/ (perception) -> run/ (run)", "run/ (run) -> health/ (health)"]
 
 
 def test_the_drawing_has_no_circle():
@@ -208,3 +227,8 @@ def test_the_drawing_sees_a_deferred_import_and_skips_a_type_checking_one(tmp_pa
     got = [m for m, _ in _imports(path, "tactcal.perception.m")]
     assert any(m.startswith("tactcal.result") for m in got)
     assert not any(m.startswith("tactcal.run") for m in got)
+
+
+def test_a_circle_is_seen():
+    assert _circles({"a", "b", "c"}, {("a", "b"): [], ("b", "a"): [], ("b", "c"): []}) == [
+        ["a", "b"]]
