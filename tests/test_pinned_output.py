@@ -1,0 +1,78 @@
+"""``calibrate --sim --seed 1`` and ``calibrate --replay`` of its recording write the bytes they
+wrote before: a change of the house (folders, device families, names) must not move a digit.
+
+The digests are of the tool-frame file up to its provenance (which holds the time and the
+paths) and of the ``--json`` answer without its wall time and paths. A change that is meant to
+move the numbers (an estimator's, the simulated world's) updates them here and says so in its
+commit. They last moved with the batch fit's taxel pitch and the delay fitted in the pad's plane
+(cd714cc, da7bd0e: the frame's digits) and the plain-loop IK step (9608b1a: the online
+estimate's last digits); the device families and the stage folders left them as they were.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+FRAME = "cc10f8df52cc5000200751789936c19ec18372dfd5544b68e98077f28833d2b8"
+SIM_JSON = "8281bed12fdf037a514b9dc5a5cb00ceda1e2f7d6d71383a16ad367a51673b10"
+REPLAY_JSON = "ec4b974b3d5928125f2873ed3afe04b8a5ade2afe41218739cc0d790bcc64c9a"
+# what differs from one run to the next, or with the machine's paths
+UNSTABLE = {"wall_time_s", "output", "recording", "replay", "tactcal_version"}
+
+
+def _frame_digest(text: str) -> str:
+    return hashlib.sha256(text[:text.index("\nprovenance:") + 1].encode()).hexdigest()
+
+
+def _json_digest(answer: dict) -> str:
+    kept = {k: v for k, v in answer.items() if k not in UNSTABLE}
+    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
+
+
+def _tactcal(*args: str, cwd) -> dict:
+    r = subprocess.run([sys.executable, "-c", "from tactcal.cli import main; main()", *args,
+                        "--json"], capture_output=True, text=True, timeout=900, cwd=cwd)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pinned")
+    sim = _tactcal("calibrate", "--sim", "--seed", "1", "-o", str(d / "sim.yaml"),
+                   "--record", str(d / "sim.mcap"), cwd=d)
+    replay = _tactcal("calibrate", "--replay", str(d / "sim.mcap"), "-o", str(d / "replay.yaml"),
+                      cwd=d)
+    return d, sim, replay
+
+
+def test_the_simulated_run_writes_the_pinned_frame(runs):
+    d, sim, _ = runs
+    text = (d / "sim.yaml").read_text()
+    assert _frame_digest(text) == FRAME, text
+    assert _json_digest(sim) == SIM_JSON, sim
+    provenance = yaml.safe_load(text)["provenance"]
+    assert provenance["simulation"] == {"seed": 1, "noise": "realistic", "sim_tool": None}
+    assert provenance["devices"] == {"robot": "sim://", "sensor": "sim://"}
+
+
+def test_its_replay_writes_the_same_frame(runs):
+    d, _, replay = runs
+    text = (d / "replay.yaml").read_text()
+    assert _frame_digest(text) == FRAME, text
+    assert _json_digest(replay) == REPLAY_JSON, replay
+
+
+def test_a_changed_digit_changes_the_digest(runs):
+    d, _, _ = runs
+    text = (d / "sim.yaml").read_text()
+    head, tail = text.split("translation_m: [0.", 1)
+    moved = head + "translation_m: [0." + tail[:5] + str((int(tail[5]) + 1) % 10) + tail[6:]
+    assert _frame_digest(moved) != FRAME
+    assert _frame_digest(text.replace("time_utc:", "time_utc: 'later' #")) == FRAME
