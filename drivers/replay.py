@@ -43,6 +43,7 @@ from tactcal.recording import (
     open_session,
     state_from_record,
 )
+from tactcal.registry import moved_keys
 
 _OPTIONS = {"rate", "partial"}
 
@@ -155,8 +156,10 @@ def _feed(url: str, ctx: DeviceContext) -> ReplayFeed:
 def _cycle_s(session: Session, ctx: DeviceContext) -> float:
     meta = session.metadata
     robot = meta.get("robot") if isinstance(meta.get("robot"), dict) else {}
-    # the profile as recorded (fri_cycle_s: a recording made before the profile's fri: section)
-    for value in (meta.get("cycle_s"), robot.get("cycle_s"), robot.get("fri_cycle_s"),
+    # the profile as recorded; a recording made before a family took its keys into its own
+    # section holds the cycle under the older name that family names
+    older = [robot.get(k) for k, (now, _) in moved_keys("robot").items() if now == "cycle_s"]
+    for value in (meta.get("cycle_s"), robot.get("cycle_s"), *older,
                   ctx.robot_profile.cycle_s if ctx.robot_profile is not None else None):
         if isinstance(value, int | float) and value > 0:
             return float(value)

@@ -52,15 +52,41 @@ def _code_words(path: Path) -> list[tuple[int, str]]:
     return found
 
 
+def _named(path: Path) -> list[str]:
+    return [f"{path.relative_to(ROOT)}:{line}: {text[:60]!r}"
+            for line, text in _code_words(path) if FAMILY_WORDS.search(text)]
+
+
+def _scheme_table() -> set[int]:
+    """The lines of registry.py's built-in family table (BUILTIN_FAMILIES)."""
+    tree = ast.parse((ROOT / "tactcal" / "registry.py").read_text())
+    (node,) = [n for n in tree.body if isinstance(n, ast.Assign)
+               and any(getattr(t, "id", "") == "BUILTIN_FAMILIES" for t in n.targets)]
+    return set(range(node.lineno, node.end_lineno + 1))
+
+
 def test_no_core_module_names_a_device_family_outside_the_scheme_table():
-    hits = []
-    for path in sorted((ROOT / "tactcal").rglob("*.py")):
-        for line, text in _code_words(path):
-            if FAMILY_WORDS.search(text):
-                hits.append(f"{path.relative_to(ROOT)}:{line}: {text[:60]!r}")
-    table = [h for h in hits if h.startswith("tactcal/registry.py")]
-    assert len(table) >= 2, table  # BUILTIN_FAMILIES: the fri and agni entries (and others)
-    assert [h for h in hits if h not in table and not h.startswith(KNOWN)] == []
+    # the core: tactcal/ and its own drivers (sim://, replay://), not the family folders
+    core = [*sorted((ROOT / "tactcal").rglob("*.py")), *sorted((ROOT / "drivers").glob("*.py"))]
+    hits = [h for path in core for h in _named(path)]
+    table = _scheme_table()
+    in_table = [h for h in hits if h.startswith("tactcal/registry.py:")
+                and int(h.split(":")[1]) in table]
+    assert len(in_table) >= 2, hits  # the fri and agni entries (and others)
+    assert [h for h in hits if h not in in_table and not h.startswith(KNOWN)] == []
+
+
+def test_a_family_named_in_code_is_seen_and_in_a_comment_or_docstring_is_not(tmp_path):
+    path = tmp_path / "probe.py"
+    code = ('"""Reads the FRI link, as the KRC sends it."""\n'
+            "# AGNI's frames\n"
+            'def f():\n    """The KRL side."""\n    return 1\n')
+    path.write_text(code)
+    assert [t for _, t in _code_words(path) if FAMILY_WORDS.search(t)] == []
+    path.write_text(code + "QUALITY = 'fri'\ndef agni_frame():\n    pass\n"
+                    "from tactcal.drivers.krc import x\n")
+    assert sorted(t for _, t in _code_words(path) if FAMILY_WORDS.search(t)) == [
+        "agni_frame", "fri", "tactcal.drivers.krc"]
 
 
 # what the tactile module's family keeps of its own (its statistics and describe()): the channel

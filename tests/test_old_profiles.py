@@ -142,3 +142,15 @@ def test_doctor_opens_a_serial_url_as_an_agni_one():
         assert "cannot open the port" in res.output  # the AGNI driver's own words
         said.append(res.output.replace(scheme + "://", "URL://"))
     assert said[0] == said[1]
+
+
+def test_a_recording_made_before_the_fri_section_keeps_its_cycle():
+    from types import SimpleNamespace
+
+    from tactcal.drivers.replay import _cycle_s
+
+    ctx = DeviceContext(load_robot("lwr4plus"), load_sensor("myrmex16"))
+    for robot, cycle in (({"fri_cycle_s": 0.01}, 0.01), ({"cycle_s": 0.002}, 0.002),
+                         ({}, ctx.robot_profile.cycle_s)):
+        session = SimpleNamespace(metadata={"robot": robot}, n_ticks=0, duration_s=0.0)
+        assert _cycle_s(session, ctx) == cycle, robot
