@@ -62,30 +62,102 @@ def _values(msg: Message) -> dict[str, type]:
     return out
 
 
-def _encoder_lines(msg: Message, value: str, out: list[str], indent: str, depth: int) -> None:
+class _Encoder:
+    """Writes an encoder's lines, knowing the alignment where it can: the offset (from the end
+    of the encapsulation header) is ``rem`` modulo ``mod``. Where that settles a field's
+    padding, the padding is written as it is and consecutive primitives go in one ``pack``;
+    elsewhere the line pads at run time. Every padding byte is where rclcpp puts it."""
+
+    def __init__(self, consts: dict[str, Any]) -> None:
+        self.lines: list[str] = []
+        self.consts = consts
+        self.mod, self.rem = 8, 0  # the payload starts aligned
+        self._fmt = ""  # primitives not yet written: their struct format and values
+        self._args: list[str] = []
+        self._indent = "    "
+
+    def _pending(self) -> None:
+        if self._fmt:
+            name = f"_W{len(self.consts)}"
+            self.consts[name] = struct.Struct("<" + self._fmt).pack
+            self.lines.append(f"{self._indent}b += {name}({', '.join(self._args)})")
+            self._fmt, self._args = "", []
+
+    def line(self, text: str, indent: str) -> None:
+        self._pending()
+        self.lines.append(indent + text)
+
+    def align(self, size: int, indent: str) -> None:
+        """Pad to ``size``: in the format if the offset is known that far, else at run time."""
+        if size == 1:
+            return
+        if self.mod >= size:
+            pad = -self.rem % size
+            if pad:
+                if self._fmt or indent == self._indent:
+                    self._indent = indent
+                    self._fmt += "x" * pad
+                else:
+                    self.line(f"b += {bytes(pad)!r}", indent)
+            self.rem = (self.rem + pad) % self.mod
+        else:
+            self.line(f"b += _Z[(4 - len(b)) & {size - 1}]", indent)
+            self.mod, self.rem = size, 0
+
+    def primitive(self, value: str, ftype: str, indent: str) -> None:
+        code, size = PRIMITIVES[ftype]
+        self.align(size, indent)
+        if self._fmt and indent != self._indent:
+            self._pending()
+        self._indent = indent
+        self._fmt += code
+        self._args.append(value)
+        self.rem = (self.rem + size) % self.mod
+
+    def unknown(self, mod: int = 1) -> None:
+        """Past something of a length known only at run time, aligned to ``mod`` at its end."""
+        self._pending()
+        self.mod, self.rem = mod, 0
+
+
+def _encoder_lines(msg: Message, value: str, enc: _Encoder, indent: str, depth: int) -> None:
     """Lines appending the fields of ``value`` (an expression: a tuple of msg's fields)."""
     for i, f in enumerate(msg.fields):
         v = f"{value}[{i}]"
         if f.sequence:
+            enc.align(4, indent)
             if f.type == "string":
-                out += [f"{indent}_s = {v}", f"{indent}_u32(b, len(_s))",
-                        f"{indent}for _x in _s:", f"{indent}    _str(b, _x)"]
+                enc.line(f"_strs(b, {v})", indent)
+                enc.unknown()
             elif isinstance(f.type, Message):
                 x = f"_e{depth}"
-                out += [f"{indent}_u32(b, len({v}))", f"{indent}for {x} in {v}:"]
-                _encoder_lines(f.type, x, out, indent + "    ", depth + 1)
+                enc.line(f"b += _U32P(len({v}))", indent)
+                enc.line(f"for {x} in {v}:", indent)
+                enc.unknown()  # an element starts after the count or after the one before
+                _encoder_lines(f.type, x, enc, indent + "    ", depth + 1)
+                enc.unknown()
             else:
                 code, size = PRIMITIVES[f.type]
-                out.append(f"{indent}_seq(b, {v}, '<{code}', {size})")
+                enc.line(f"_a = _np.ascontiguousarray({v}, dtype='<{code}').reshape(-1)", indent)
+                enc.line("b += _U32P(_a.size)", indent)
+                if size > 1:  # the elements align only when there are any (as rclcpp)
+                    enc.line("if _a.size:", indent)
+                    enc.line(f"    b += _Z[(4 - len(b)) & {size - 1}]", indent)
+                    enc.line("    b += _a.tobytes()", indent)
+                else:
+                    enc.line("b += _a.tobytes()", indent)
+                enc.unknown(min(size, 4))  # after the count (4-aligned) or the elements
         elif isinstance(f.type, Message):
-            _encoder_lines(f.type, v, out, indent, depth)
+            _encoder_lines(f.type, v, enc, indent, depth)
         elif f.type == "string":
-            out.append(f"{indent}_str(b, {v})")
+            enc.align(4, indent)
+            enc.line(f"_r = {v}.encode()", indent)
+            enc.line("b += _U32P(len(_r) + 1)", indent)
+            enc.line("b += _r", indent)
+            enc.line("b.append(0)", indent)
+            enc.unknown()
         else:
-            code, size = PRIMITIVES[f.type]
-            if size > 1:
-                out.append(f"{indent}_pad(b, {size})")
-            out.append(f"{indent}b += _S['<{code}'].pack({v})")
+            enc.primitive(v, f.type, indent)
 
 
 def _prefix(msg: Message) -> tuple[int, str, int]:
@@ -156,31 +228,28 @@ def _decoder_lines(msg: Message, out: list[str], indent: str, depth: int,
     return f"_new({_fn(msg)}, ({', '.join(names)},))"
 
 
-def _pad(b: bytearray, n: int) -> None:
-    pad = -(len(b) - 4) % n
-    if pad:
-        b += bytes(pad)
+_Z = tuple(bytes(n) for n in range(8))  # padding of n bytes
+_STRS: dict[tuple[int, tuple[str, ...]], bytes] = {}  # string sequences, as encoded
 
 
-def _u32(b: bytearray, v: int) -> None:
-    _pad(b, 4)
-    b += _U32.pack(v)
-
-
-def _str(b: bytearray, s: str) -> None:
-    raw = s.encode()
-    _u32(b, len(raw) + 1)
+def _strs(b: bytearray, s: Any) -> None:
+    """A sequence of strings (its count 4-aligned already). Its bytes depend only on the
+    offset modulo 4 it starts at: a run's joint names are encoded once."""
+    key = (len(b) & 3, tuple(s))
+    raw = _STRS.get(key)
+    if raw is None:
+        out = bytearray(key[0])
+        out += _U32.pack(len(key[1]))
+        for x in key[1]:
+            e = x.encode()
+            out += _Z[-len(out) & 3]
+            out += _U32.pack(len(e) + 1)
+            out += e
+            out.append(0)
+        raw = bytes(out[key[0]:])
+        if len(_STRS) < 256:
+            _STRS[key] = raw
     b += raw
-    b.append(0)
-
-
-def _seq(b: bytearray, a: Any, dtype: str, size: int) -> None:
-    a = np.ascontiguousarray(a, dtype=dtype).reshape(-1)
-    _u32(b, a.size)
-    if a.size:
-        if size > 1:
-            _pad(b, size)
-        b += a.tobytes()
 
 
 def _rstr(d: bytes, o: int) -> tuple[str, int]:
@@ -199,16 +268,17 @@ _S = {f"<{code}": struct.Struct(f"<{code}") for code, _ in PRIMITIVES.values()}
 
 def compile_codec(msg: Message) -> Codec:
     """Generate and compile ``msg``'s encoder and decoder from its field table."""
-    enc = ["def encode(*v):", "    b = bytearray(_ENC)"]
-    _encoder_lines(msg, "v", enc, "    ", 0)
-    enc.append("    return bytes(b)")
+    consts: dict[str, Any] = {}
+    writer = _Encoder(consts)
+    _encoder_lines(msg, "v", writer, "    ", 0)
+    writer.unknown()  # the last primitives
+    enc = ["def encode(*v):", "    b = bytearray(_ENC)", *writer.lines, "    return bytes(b)"]
     dec = ["def decode(d):", "    if d[:2] != b'\\x00\\x01':",
            "        raise ValueError('not little-endian CDR')", "    o = 4"]
-    consts: dict[str, Any] = {}
     result = _decoder_lines(msg, dec, "    ", 0, consts, at_start=True)
     dec.append(f"    return {result}")
-    scope: dict[str, Any] = {"_ENC": ENCAPSULATION, "_pad": _pad, "_u32": _u32, "_str": _str,
-                             "_seq": _seq, "_rstr": _rstr, "_U32": _U32, "_S": _S, "_np": np,
+    scope: dict[str, Any] = {"_ENC": ENCAPSULATION, "_Z": _Z, "_strs": _strs, "_rstr": _rstr,
+                             "_U32": _U32, "_U32P": _U32.pack, "_S": _S, "_np": np,
                              "_new": tuple.__new__, **consts, **_values(msg)}
     exec(compile("\n".join(enc) + "\n" + "\n".join(dec) + "\n",
                  f"<cdr {msg.name}>", "exec"), scope)
