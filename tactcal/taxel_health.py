@@ -79,6 +79,13 @@ def _accumulate(p, loaded, sum_p, sum_m, count):  # a compiled kernel
                 count[r, c] += 1
 
 
+def warm_health() -> None:
+    """Compile (or load) the kernel for the arguments :meth:`TaxelHealth.add` passes."""
+    shape = (2, 2)
+    _accumulate(np.zeros(shape), 1.0, np.zeros(shape), np.zeros(shape),
+                np.zeros(shape, dtype=np.int64))
+
+
 class TaxelHealth:
     """Sums over the frames of a run; :meth:`faulty` judges each taxel."""
 
@@ -89,13 +96,14 @@ class TaxelHealth:
         self._sum_p = np.zeros(shape)
         self._sum_m = np.zeros(shape)
         self._count = np.zeros(shape, dtype=np.int64)
-        for dtype in (np.float32, np.float64):  # compile (or load the cache) now, not in a loop
-            _accumulate(np.zeros(shape, dtype), self._loaded, np.zeros(shape), np.zeros(shape),
-                        np.zeros(shape, dtype=np.int64))
+        warm_health()  # compiled (or loaded from the cache) now, not in a loop
 
     def add(self, pressure: np.ndarray) -> None:
         """One frame with a contact (baseline-subtracted pressure, the features' input)."""
-        _accumulate(pressure, self._loaded, self._sum_p, self._sum_m, self._count)
+        # float64 whatever the driver's precision: one compiled variant, and the sums are the
+        # same (a float32 reading is exactly a float64 one, and the sums are float64 anyway)
+        _accumulate(np.asarray(pressure, dtype=np.float64), self._loaded, self._sum_p,
+                    self._sum_m, self._count)
 
     @property
     def judged(self) -> int:

@@ -34,6 +34,7 @@ def _signals() -> None:
 def _control() -> None:
     from tactcal.kinematics import JointLimits, bound_command, dls_velocity
     from tactcal.pairing import interpolate
+    from tactcal.taxel_health import warm_health
 
     J = np.ones((6, 7))
     q = np.zeros(7)
@@ -41,6 +42,7 @@ def _control() -> None:
     dls_velocity(J, q, np.zeros(6), q_rest=q)
     bound_command(q, q, q, 0.004, JointLimits(q - 1.0, q + 1.0, 1.0, 1.0))
     interpolate(0.0, np.eye(4), 0.004, np.eye(4), 0.002)
+    warm_health()  # the observer's, made before the loop: here while the child compiles
 
 
 PARTS = {"signals": _signals, "control": _control}  # jit.BACKGROUND_PARTS: in a child
