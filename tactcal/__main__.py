@@ -11,6 +11,9 @@ def main() -> None:
 
         sys.stdout.write(f"tactcal {__version__}\n")
         return
+    from tactcal import jit
+
+    jit.start_for(sys.argv[1:])  # a fresh install's compile child first: it runs while Typer loads
     from tactcal.cli import main as cli_main
 
     cli_main()

@@ -84,9 +84,6 @@ COMMAND_HELP = {
 # for export-urdf; an explicit setting in the environment wins.
 BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 LOOP_COMMANDS = ("calibrate", "verify", "doctor", "track-edge", "sim", "bench")
-# the commands whose loops run compiled kernels: on a fresh install they are compiled in
-# child processes while this one imports (tactcal.jit)
-COMPILE_COMMANDS = ("calibrate", "verify", "track-edge", "sim", "bench")
 
 
 def _command(argv: list[str]) -> str | None:
@@ -225,10 +222,10 @@ def main() -> None:
     if _command(words) in LOOP_COMMANDS:
         for var in BLAS_THREAD_VARS:
             os.environ.setdefault(var, "1")
-    if completing is None and _command(argv) in COMPILE_COMMANDS and "--help" not in argv:
+    if completing is None:
         from tactcal import jit
 
-        jit.compile_in_background()
+        jit.start_for(argv)  # started already by python -m tactcal and the tactcal script
     value = _value_being_completed()
     if value is not None:
         _value_stub(*value)

@@ -32,8 +32,14 @@ _children: list[subprocess.Popen] = []
 BACKGROUND_PARTS = ("signals",)
 # the sources of the loop kernels: a change to any of them makes the marker another
 KERNEL_SOURCES = ("jit.py", "warmup.py", "kinematics.py", "pairing.py", "tactile.py",
-                  "estimators/signals.py")
+                  "taxel_health.py", "estimators/signals.py")
 BACKGROUND_TIMEOUT_S = 300.0
+# the commands whose loops run compiled kernels: on a fresh install part of them is compiled in
+# a child process while the command imports
+COMPILE_COMMANDS = ("calibrate", "verify", "track-edge", "sim", "bench")
+# the child compiles and never multiplies matrices: no BLAS threads (the command line sets the
+# command's own, tactcal.cli.BLAS_THREAD_VARS)
+_CHILD_BLAS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _writable_dir(path: Path) -> bool:
@@ -123,6 +129,17 @@ def mark_cached(parts: tuple[str, ...] = BACKGROUND_PARTS) -> None:
                 pass
 
 
+def start_for(argv: list[str]) -> None:
+    """The command line's first step: a command whose loop runs compiled kernels starts the
+    background compile (help and completion do not). Called before Typer loads, so the child
+    compiles while this process imports; again by the command line (then nothing)."""
+    if os.environ.get("_TACTCAL_COMPLETE") or "--help" in argv:
+        return
+    words = [a for a in argv if not a.startswith("-")]
+    if words and words[0] in COMPILE_COMMANDS:
+        compile_in_background()
+
+
 def compile_in_background() -> None:
     """Start compiling the loop kernels in child processes when the cache lacks them; no
     cache (compiled in memory) or a cache that has them: nothing."""
@@ -135,7 +152,8 @@ def compile_in_background() -> None:
         try:
             child = subprocess.Popen([sys.executable, "-m", "tactcal.warmup", part],
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)
+                                     stderr=subprocess.DEVNULL,
+                                     env={**dict.fromkeys(_CHILD_BLAS, "1"), **os.environ})
         except OSError:  # no process to be had: this one compiles them itself, later
             return
         _children.append(child)

@@ -16,7 +16,7 @@ from tactcal.warmup import warm_up
 
 # the modules whose kernels run inside the loops (live ticks, emulators)
 LOOP_MODULES = ["tactcal.kinematics", "tactcal.estimators.signals", "tactcal.pairing",
-                "tactcal.tactile"]
+                "tactcal.tactile", "tactcal.taxel_health"]
 HELPERS = {"_slope_into", "_log_so3"}  # called only from other kernels, compiled within them
 
 
@@ -106,3 +106,21 @@ def test_no_cache_starts_no_background_compile(monkeypatch) -> None:
     monkeypatch.setattr(jit, "_children", [])
     jit.compile_in_background()
     assert jit._children == []
+
+
+def test_the_command_line_starts_the_compile_only_for_a_loop(monkeypatch) -> None:
+    """The first thing the tactcal script does: a command with compiled loops starts the child,
+    help, completion and the other commands do not."""
+    started: list[bool] = []
+    monkeypatch.setattr(jit, "compile_in_background", lambda: started.append(True))
+    monkeypatch.delenv("_TACTCAL_COMPLETE", raising=False)
+    for argv in (["calibrate", "--help"], ["--help"], ["export-urdf", "t.yaml"], ["doctor"], []):
+        jit.start_for(argv)
+    assert started == []
+    monkeypatch.setenv("_TACTCAL_COMPLETE", "complete_bash")
+    jit.start_for(["calibrate"])
+    assert started == []
+    monkeypatch.delenv("_TACTCAL_COMPLETE")
+    jit.start_for(["--json", "calibrate", "--sim"])
+    jit.start_for(["track-edge"])
+    assert started == [True, True]
