@@ -32,7 +32,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )
-bench_app = typer.Typer(help="Benchmarks: accuracy, control loop, parser, replay, command line.",
+bench_app = typer.Typer(help="Benchmarks: accuracy, control loop, parser, replay, command line, first run.",
                         no_args_is_help=True, rich_markup_mode=None)
 sim_app = typer.Typer(help="Emulated devices on this machine (the device families' emulators).",
                       no_args_is_help=True, rich_markup_mode=None)

@@ -156,3 +156,31 @@ def test_value_completion_needs_no_command_and_agrees_with_each():
             "if m in sys.modules], file=sys.stderr)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert "LOADED []" in r.stderr and {"lwr4plus", "fr3"} <= set(r.stdout.split())
+
+
+def test_bench_first_run_gives_each_first_run_an_empty_cache(monkeypatch, capsys):
+    """Each first run meets an empty kernel cache and session folder of its own, the warm run
+    the last first run's cache; a failed run is an error, not a figure."""
+    from tactcal.commands import bench_cli
+    from tactcal.errors import InputError
+
+    seen = []
+
+    def fake(cmd, env, cwd):
+        cache = env["NUMBA_CACHE_DIR"]
+        seen.append((cache, os.listdir(cache), env["TACTCAL_SESSION_DIR"], cwd))
+        open(os.path.join(cache, "kernel.nbi"), "w").close()  # what a run leaves behind
+        return {"wall_s": 1.0, "cpu_s": 1.0, "load_before": 0.0, "exit_code": 0, "error": ""}
+
+    monkeypatch.setattr(bench_cli, "_timed", fake)
+    bench_cli.bench_first_run(repeat=2, seed=0, json_out=True)
+    assert [files for _, files, _, _ in seen] == [[], [], ["kernel.nbi"]]
+    assert seen[0][0] != seen[1][0] == seen[2][0]
+    assert len({s for _, _, s, _ in seen}) == len({c for _, _, _, c in seen}) == 3
+    out = json.loads(capsys.readouterr().out)
+    assert [r["kind"] for r in out["runs"]] == ["first", "first", "warm"]
+
+    monkeypatch.setattr(bench_cli, "_timed", lambda cmd, env, cwd: {
+        "wall_s": 1.0, "cpu_s": 1.0, "load_before": 0.0, "exit_code": 3, "error": "no"})
+    with pytest.raises(InputError, match="exit 3"):
+        bench_cli.bench_first_run(repeat=1, seed=0, json_out=False)
