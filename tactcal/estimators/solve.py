@@ -83,11 +83,10 @@ class BatchSolve:
         # the fitted pitch puts them
         p_d, R_d = poses_at(p_e, R_e, t, res.sensor_delay_s)
         c_fit = c * (1.0 + res.pitch_scale * PAD_XY) + np.array([0.0, 0.0, obj.tip_radius_m])
-        change = grasp_change(res, p_d, R_d, c_fit, t, ph,
-                              t0=t0,
-                              kinematics=kinematics, q=q,
+        change = grasp_change(res, p_d, R_d, c_fit, t, ph, t0=t0, kinematics=kinematics, q=q,
                               centroid_bias_m=self.sensor.centroid_bias_m,
-                              cell_m=self.sensor.pitch_m)
+                              cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
+                              depth_rel_std=self.sensor.compliance_rel_error)
         res.consistency = change.summary()
         if change.found:
             after = t >= change.t
