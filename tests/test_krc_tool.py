@@ -91,4 +91,4 @@ def test_export_urdf_prints_the_line(monkeypatch, capsys, tmp_path) -> None:
     code, out, _ = run_cli(monkeypatch, capsys, "export-urdf", tool, "--for", "help")
     assert code == 0 and "\nkrc-tool: TOOL_DATA[N]" in "\n" + out and "franka-desk: " in out
     code, _, err = run_cli(monkeypatch, capsys, "export-urdf", tool, "--for", "abb-tool:1")
-    assert code == 2 and "no such export; the installed ones: krc-tool" in err
+    assert code == 2 and "no such export; the installed ones: franka-desk, krc-tool" in err
