@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from tactcal.drivers.fri import krc_tool
 from tactcal.frames import make_T
-from tactcal.toolframe import ToolFrame
+from tactcal.result.toolframe import ToolFrame
 
 LINE = re.compile(r"TOOL_DATA\[(\d+)\]=\{X (\S+),Y (\S+),Z (\S+),A (\S+),B (\S+),C (\S+)\}")
 
@@ -89,6 +89,6 @@ def test_export_urdf_prints_the_line(monkeypatch, capsys, tmp_path) -> None:
                            "--xacro")
     assert code == 2 and "at most one of" in err
     code, out, _ = run_cli(monkeypatch, capsys, "export-urdf", tool, "--for", "help")
-    assert code == 0 and out.startswith("krc-tool: TOOL_DATA[N]")
+    assert code == 0 and "\nkrc-tool: TOOL_DATA[N]" in "\n" + out and "franka-desk: " in out
     code, _, err = run_cli(monkeypatch, capsys, "export-urdf", tool, "--for", "abb-tool:1")
-    assert code == 2 and "no such export; the installed ones: krc-tool" in err
+    assert code == 2 and "no such export; the installed ones: franka-desk, krc-tool" in err
