@@ -125,3 +125,32 @@ def test_a_pitch_off_along_one_axis_only_is_named():
     res = refine(R_TRUE, R_TRUE_ES, p_e, R_e, c, phases=ph, t=t, block=40)
     assert res.structure["pitch per axis"] > 0.5
     assert structure_message(res.structure).startswith("the residual grows along one taxel axis")
+
+
+@pytest.mark.parametrize("flip", [(1.0, -1.0, 1.0), (-1.0, 1.0, 1.0)], ids=["rows", "columns"])
+def test_a_capture_that_only_a_mirrored_map_fits_is_refused_at_the_batch_naming_it(flip):
+    # the run's own capture with the rows (or the columns) reversed, as a module wired the
+    # other way would give it: the right-handed fit blames a delay; the refusal names the map
+    from dataclasses import replace
+
+    from _verify_helpers import calibrated
+
+    from tactcal.estimators.kinematic_error import KinematicUncertainty
+    from tactcal.estimators.solve import BatchSolve
+    from tactcal.kinematics import ArmModel
+    from tactcal.profile import load_procedure, load_robot, load_sensor
+
+    result, _ = calibrated(3)
+    est = result.estimator
+    data = est.dataset()
+    rp, sp, pp = load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")
+    solve = BatchSolve(sp, pp.estimators, est.e_R_s, est.r_es)
+    kin = KinematicUncertainty(ArmModel(rp), rp.kinematic_accuracy)
+    mirrored = solve(replace(data, c=data.c * np.array(flip)), kin, pp.object, pp.quality,
+                     t0=float(data.t[0]))
+    assert mirrored.refusal.startswith("the taxel map looks mirrored: no right-handed frame")
+    assert "rows in the reverse order" in mirrored.refusal
+    assert "doctor --sensor URL --watch" in mirrored.refusal
+    # the figures: the mirrored fit at the clean run's residual
+    assert f"{result.batch.rms_m * 1000:.3f} mm rms)" in mirrored.refusal
+    assert result.batch.refusal is None

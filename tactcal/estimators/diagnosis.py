@@ -97,6 +97,23 @@ def mirrored_message(h: Handedness) -> str:
     return MIRRORED.format(n="two or more", det=h.det)
 
 
+LEFT_HANDED = ("the taxel map looks mirrored: no right-handed frame fits the run (the batch "
+               "residual is {rms:.3f} mm rms, {ratio:.0f} x the noise model's {expected:.3f} mm), "
+               "and the same fit with the map's y axis reversed (its rows in the reverse order) "
+               "explains it ({mirrored_rms:.3f} mm rms). The columns reversed (x) or rows and "
+               "columns swapped fit it as well: they differ from the rows reversed by a turn "
+               "about the pad's normal, which the frame takes up. Check it on `tactcal doctor "
+               "--sensor URL --watch`: press near one corner and slide along the pad's edge, "
+               "then along the other edge; the lit taxels must follow your finger the same way, "
+               "not the other; then fix taxel_map (or the module's wiring) and calibrate again")
+
+
+def left_handed_message(rms_m: float, expected_m: float, mirrored_rms_m: float) -> str:
+    """Why a run that only a mirrored taxel map fits is refused, with the figures."""
+    return LEFT_HANDED.format(rms=rms_m * 1000, ratio=rms_m / expected_m,
+                              expected=expected_m * 1000, mirrored_rms=mirrored_rms_m * 1000)
+
+
 LAGS_S = np.arange(-0.010, 0.0605, 0.0005)  # the lags tried
 HIGH_PASS_S = 0.3  # slower changes of depth or travel (the servo's set-point) are left out
 MIN_STRETCH = 50  # samples of a contiguous stretch worth lining up

@@ -9,13 +9,14 @@ of the live loop or of the online estimators' state.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from tactcal.estimators.batch import PAD_XY, BatchResult, poses_at, refine
 from tactcal.estimators.consistency import GraspChange, grasp_change
 from tactcal.estimators.dataset import ContactSamples
-from tactcal.estimators.diagnosis import structure_message
+from tactcal.estimators.diagnosis import left_handed_message, structure_message
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.profile import EstimatorParams, ObjectParams, QualityParams, SensorProfile
 
@@ -27,6 +28,9 @@ RESIDUAL_WARN_RATIO = 1.5
 # at 30 mm from the pad's centre by 0.15 mm
 PITCH_WARN_REL = 0.005
 PITCH_WARN_SIGMA = 4.0
+# a fit with the taxel map mirrored must cut the batch residual this many times to call the
+# map mirrored (a right map's fit with a slip or a faulty taxel only gets worse mirrored)
+MIRROR_BETTER = 3.0
 
 
 def frame_too_uncertain(cov: np.ndarray, quality: QualityParams) -> str | None:
@@ -83,6 +87,15 @@ class BatchSolve:
         # the fitted pitch puts them
         p_d, R_d = poses_at(p_e, R_e, t, res.sensor_delay_s)
         c_fit = c * (1.0 + res.pitch_scale * PAD_XY) + np.array([0.0, 0.0, obj.tip_radius_m])
+        if res.rms_m > RESIDUAL_WARN_RATIO * expected:
+            # a mirrored taxel map: no rigid frame fits it, and the grasp test or the delay
+            # would take the blame (the best right-handed fit flips the pad's normal)
+            mirrored = self._mirror_refusal(data, res, kinematics, obj, expected)
+            if mirrored:
+                res.refusal = mirrored
+                res.warnings[:0] = taxel_warnings
+                res.faulty_taxels = "".join(taxel_warnings)
+                return res
         change = grasp_change(res, p_d, R_d, c_fit, t, ph, t0=t0, kinematics=kinematics, q=q,
                               centroid_bias_m=self.sensor.centroid_bias_m,
                               cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
@@ -117,6 +130,25 @@ class BatchSolve:
                 "kinematics differ from its URDF more than the robot profile's "
                 "kinematic_accuracy states; the frame may be wrong")
         return res
+
+    def _mirror_refusal(self, data: ContactSamples, res: BatchResult,
+                        kinematics: KinematicUncertainty | None, obj: ObjectParams,
+                        expected: float) -> str | None:
+        """Why the run is refused as a mirrored taxel map (None: the map's mirror image fits
+        no better). One reflection stands for all three (rows, columns, transposed): they
+        differ by a turn about the normal, which the fit takes up. It starts from the whole
+        fit turned half a turn about its x axis, where the mirrored contacts sit as the
+        whole fit had them, with the normal the right way."""
+        flip = np.array([1.0, -1.0, 1.0])
+        start = BatchSolve(self.sensor, self.p, res.e_R_s @ np.diag([1.0, -1.0, -1.0]), res.r_es)
+        try:
+            mirrored = start._fit(replace(data, c=data.c * flip), kinematics, obj)
+        except ValueError:
+            return None
+        if mirrored.rms_m * MIRROR_BETTER > res.rms_m \
+                or mirrored.rms_m > RESIDUAL_WARN_RATIO * expected:
+            return None
+        return left_handed_message(res.rms_m, expected, mirrored.rms_m)
 
     def _pitch_warning(self, res: BatchResult) -> str | None:
         """What a fitted pitch scale clearly off 1 says (None: the profile's pitch is right)."""
