@@ -1,12 +1,14 @@
 """``calibrate --sim --seed 1`` and ``calibrate --replay`` of its recording write the bytes they
 wrote before: a change of the house (folders, device families, names) must not move a digit.
 
-The digests are of the tool-frame file up to its provenance (which holds the time and the
-paths) and of the ``--json`` answer without its wall time and paths. A change that is meant to
+The digests are of the tool-frame file in two parts, the frame (up to its quality) and the
+quality (up to the provenance, which holds the time and the paths), and of the ``--json``
+answer without its wall time and paths. A change that is meant to
 move the numbers (an estimator's, the simulated world's) updates them here and says so in its
 commit. They last moved with the batch fit's taxel pitch and the delay fitted in the pad's plane
-(cd714cc, da7bd0e: the frame's digits) and the plain-loop IK step (9608b1a: the online
-estimate's last digits); the device families and the stage folders left them as they were.
+(cd714cc, da7bd0e: the frame's digits), the plain-loop IK step (9608b1a: the online
+estimate's last digits) and the grasp test's candidate splits (c2f7e5a: the quality's
+consistency figures); the device families and the stage folders left them as they were.
 """
 
 from __future__ import annotations
@@ -19,15 +21,19 @@ import sys
 import pytest
 import yaml
 
-FRAME = "cc10f8df52cc5000200751789936c19ec18372dfd5544b68e98077f28833d2b8"
+FRAME = "350d91609b85eedeb8a5ca6c8994f99664fd94087642853d6f31404f4bfb6dfc"
+QUALITY = "62d9efbd9d70a277d7cd9606f00616adfc56095e5dd03b86b967a4a1fd52d972"
 SIM_JSON = "8281bed12fdf037a514b9dc5a5cb00ceda1e2f7d6d71383a16ad367a51673b10"
 REPLAY_JSON = "ec4b974b3d5928125f2873ed3afe04b8a5ade2afe41218739cc0d790bcc64c9a"
 # what differs from one run to the next, or with the machine's paths
 UNSTABLE = {"wall_time_s", "output", "recording", "replay", "tactcal_version"}
 
 
-def _frame_digest(text: str) -> str:
-    return hashlib.sha256(text[:text.index("\nprovenance:") + 1].encode()).hexdigest()
+def _digests(text: str) -> tuple[str, str]:
+    """(the frame's, the quality's) digest of a tool-frame file's text."""
+    quality, provenance = text.index("\nquality:") + 1, text.index("\nprovenance:") + 1
+    return (hashlib.sha256(text[:quality].encode()).hexdigest(),
+            hashlib.sha256(text[quality:provenance].encode()).hexdigest())
 
 
 def _json_digest(answer: dict) -> str:
@@ -55,7 +61,7 @@ def runs(tmp_path_factory):
 def test_the_simulated_run_writes_the_pinned_frame(runs):
     d, sim, _ = runs
     text = (d / "sim.yaml").read_text()
-    assert _frame_digest(text) == FRAME, text
+    assert _digests(text) == (FRAME, QUALITY), text
     assert _json_digest(sim) == SIM_JSON, sim
     provenance = yaml.safe_load(text)["provenance"]
     assert provenance["simulation"] == {"seed": 1, "noise": "realistic", "sim_tool": None}
@@ -65,7 +71,7 @@ def test_the_simulated_run_writes_the_pinned_frame(runs):
 def test_its_replay_writes_the_same_frame(runs):
     d, _, replay = runs
     text = (d / "replay.yaml").read_text()
-    assert _frame_digest(text) == FRAME, text
+    assert _digests(text) == (FRAME, QUALITY), text
     assert _json_digest(replay) == REPLAY_JSON, replay
 
 
@@ -74,5 +80,6 @@ def test_a_changed_digit_changes_the_digest(runs):
     text = (d / "sim.yaml").read_text()
     head, tail = text.split("translation_m: [0.", 1)
     moved = head + "translation_m: [0." + tail[:5] + str((int(tail[5]) + 1) % 10) + tail[6:]
-    assert _frame_digest(moved) != FRAME
-    assert _frame_digest(text.replace("time_utc:", "time_utc: 'later' #")) == FRAME
+    assert _digests(moved)[0] != _digests(text)[0]
+    assert _digests(moved)[1] == _digests(text)[1]
+    assert _digests(text.replace("time_utc:", "time_utc: 'later' #")) == _digests(text)
