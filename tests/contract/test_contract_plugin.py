@@ -6,6 +6,7 @@ doctor adds its checks, and its driver passes the robot contract (rigs.thirdpart
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from tactcal.registry import families, family, schemes
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE / "thirdparty"))
-from install import install  # noqa: E402
+from install import build_wheel, install  # noqa: E402
 
 sys.path.pop(0)
 
@@ -72,6 +73,31 @@ def test_doctor_opens_it_and_adds_its_checks(looparm, tmp_path):
     robot = report["robot"]
     assert robot["healthy"] and robot["link"] == 1.0 and robot["stats"]["cycles"] > 0
     assert any("lag 20 cycles" in w for w in robot["warnings"]), robot
+
+
+def test_pip_installs_it_and_the_command_line_opens_it_through_its_entry_point(tmp_path):
+    import subprocess
+
+    wheel = build_wheel(tmp_path)
+    site = tmp_path / "site"
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                        "--no-index", "--target", str(site), str(wheel)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    entry = (site / "tactcal_looparm-1.0.dist-info" / "entry_points.txt").read_text()
+    assert "[tactcal.families]" in entry
+    doctor = [sys.executable, "-c", "from tactcal.cli import main; main()", "doctor",
+              "--robot", "looparm://", "--duration", "0.2", "--json"]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # the tests' own copy is not on the path: only what pip installed is
+    r = subprocess.run(doctor, capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                       env={**env, "PYTHONPATH": str(site)})
+    assert r.returncode == 0, r.stderr
+    robot = json.loads(r.stdout)["robot"]
+    assert robot["healthy"] and robot["url"] == "looparm://" and robot["stats"]["cycles"] > 0
+    r = subprocess.run(doctor, capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env)
+    assert r.returncode == 2 and "'looparm://' is unknown" in r.stderr
+    assert "Traceback" not in r.stderr
 
 
 def test_without_the_entry_point_the_family_is_gone():
