@@ -63,15 +63,15 @@ class TactileServo:
     def twist(self, g_T_e: np.ndarray, e_R_s: np.ndarray, r_es: np.ndarray, contact: Contact,
               goal: ServoGoal) -> np.ndarray:
         R_e, p_e = g_T_e[:3, :3], g_T_e[:3, 3]
-        R_gs = R_e @ e_R_s
+        g_R_s = R_e @ e_R_s
         v = np.zeros(3)
         if goal.force:
             f = contact.force_n if contact.found else 0.0
-            v += self.p.k_stiff_m_s_n * (self.p.f_des_n - f) * R_gs[:, 2]
-        v += goal.v_n * R_gs[:, 2]
-        v += R_gs[:, :2] @ goal.v_s
+            v += self.p.k_stiff_m_s_n * (self.p.f_des_n - f) * g_R_s[:, 2]
+        v += goal.v_n * g_R_s[:, 2]
+        v += g_R_s[:, :2] @ goal.v_s
         if goal.c_goal is not None and contact.found:
-            v -= goal.k_c * (R_gs[:, :2] @ (goal.c_goal - contact.xy))
+            v -= goal.k_c * (g_R_s[:, :2] @ (goal.c_goal - contact.xy))
         w = R_e @ goal.w_e
         if goal.pivot:
             # the tip sits compliance * f deep in the foam, under the pad's surface

@@ -101,8 +101,8 @@ def _goal(v: np.ndarray, w: np.ndarray, g_T_e: np.ndarray, e_R_s: np.ndarray) ->
 
     The servo adds the force term along the calibrated normal to ``v``.
     """
-    R_gs = g_T_e[:3, :3] @ e_R_s
-    return ServoGoal(v_s=R_gs[:, :2].T @ v, v_n=float(R_gs[:, 2] @ v), w_e=g_T_e[:3, :3].T @ w)
+    g_R_s = g_T_e[:3, :3] @ e_R_s
+    return ServoGoal(v_s=g_R_s[:, :2].T @ v, v_n=float(g_R_s[:, 2] @ v), w_e=g_T_e[:3, :3].T @ w)
 
 
 def _tangential(n: np.ndarray, x: np.ndarray) -> np.ndarray:
