@@ -1,6 +1,6 @@
 """SE(3) conventions in one place.
 
-Notation (DESIGN.md): ``a_T_b`` is the pose of frame b in frame a as a 4 x 4
+Notation (docs/architecture.md): ``a_T_b`` is the pose of frame b in frame a as a 4 x 4
 homogeneous matrix; g = world, e = flange, s = sensor. Quaternions are
 ``[x, y, z, w]``; URDF rpy is fixed-axis X, then Y, then Z
 (``R = Rz(yaw) Ry(pitch) Rx(roll)``).

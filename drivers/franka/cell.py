@@ -88,7 +88,7 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 
 
 def taxel_centres(sensor: Any) -> tuple[np.ndarray, np.ndarray]:
-    """(x, y) of every taxel centre (rows, cols), m: the sensor frame of DESIGN.md."""
+    """(x, y) of every taxel centre (rows, cols), m: the sensor frame (docs/architecture.md)."""
     j = (np.arange(sensor.cols) - (sensor.cols - 1) / 2.0) * sensor.pitch_m
     i = (np.arange(sensor.rows) - (sensor.rows - 1) / 2.0) * sensor.pitch_m
     return np.meshgrid(j, i)

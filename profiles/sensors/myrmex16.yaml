@@ -4,7 +4,7 @@ rows: 16
 cols: 16
 pitch_m: 0.005            # 80 x 80 mm pad
 adc_bits: 12
-# Grid and sensor frame (DESIGN.md): taxel (row 0, column 0) is the corner at
+# Grid and sensor frame (docs/architecture.md, "Notation"): taxel (row 0, column 0) is the corner at
 # x = y = -37.5 mm, +x runs with the column index, +y with the row index, z out of
 # the pad. Seen from outside the pad with +x to the right, +y points up: row 0 is
 # the bottom row, column 0 the left column. Which physical corner of the module

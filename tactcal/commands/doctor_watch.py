@@ -1,7 +1,7 @@
 """``tactcal doctor --sensor URL --watch``: the live, baseline-subtracted taxel image.
 
 For bring-up: press known taxels and see them at their place. The image is
-drawn as seen from outside the pad, in the sensor frame of DESIGN.md: +x to
+drawn as seen from outside the pad, in the sensor frame (docs/architecture.md): +x to
 the right (column 0 on the left), +y up (row 0 at the bottom), z towards the
 viewer. Each cell shows the taxel's load above its baseline (how far a press moved its
 reading, whichever way the profile's ``reading`` says it goes: a press lights up); the taxel
