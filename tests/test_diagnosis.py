@@ -142,7 +142,7 @@ def test_a_capture_that_only_a_mirrored_map_fits_is_refused_at_the_batch_naming_
 
     result, _ = calibrated(3)
     est = result.estimator
-    data = est.dataset()
+    data = result.capture.dataset()
     rp, sp, pp = load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")
     solve = BatchSolve(sp, pp.estimators, est.e_R_s, est.r_es)
     kin = KinematicUncertainty(ArmModel(rp), rp.kinematic_accuracy)

@@ -9,10 +9,11 @@ import pytest
 
 from tactcal.errors import InputError, RefusedFrame
 from tactcal.estimators.batch import refine
+from tactcal.estimators.capture import Capture
 from tactcal.estimators.consistency import grasp_change
 from tactcal.estimators.dataset import ContactSamples
 from tactcal.estimators.kinematic_error import KinematicUncertainty
-from tactcal.estimators.pipeline import CalibrationEstimator
+from tactcal.estimators.solve import solve_capture
 from tactcal.frames import exp_so3, make_T, rotation_angle
 from tactcal.kinematics import ArmModel
 from tactcal.perception.tactile import Contact
@@ -225,22 +226,36 @@ def test_the_cells_biases_are_no_grasp_change_and_do_not_hide_a_step_in_the_roll
         assert abs(change.t - 600 * 0.02) <= 40 * 0.02
 
 
+class _Captured:
+    """A synthetic run's capture and the batch over it, started where the primitives would
+    have left the online estimate (the truth here: only the batch is under test)."""
+
+    def __init__(self, capture: Capture, pp) -> None:
+        self.capture, self.pp = capture, pp
+
+    def refine(self, kinematics, obj, quality):
+        return solve_capture(self.capture, R_TRUE.copy(), R_TRUE_ES.copy(), self.pp.estimators,
+                             kinematics, obj, quality)
+
+    def dataset(self, finished=()):
+        return self.capture.dataset(finished)
+
+
 def _estimator(noise, seed=0, slip=None, slip_at=None):
-    """A CalibrationEstimator fed a synthetic run (its e_R_s, r_es set as the primitives would)."""
+    """A capture of a synthetic run, with the batch that solves it."""
     sp = load_sensor("myrmex16")
     pp = load_procedure("default", ["object.tip_radius_m=0", "object.tip_radius_std_m=0"])
-    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in)
+    capture = Capture(sp)
     p_e, R_e, c, ph, t = sphere_contacts(R_TRUE, R_TRUE_ES, TIP, n=1500, seed=seed, noise=noise,
                                          slip_at=slip_at, slip=slip)
-    est.e_R_s, est.r_es = R_TRUE.copy(), R_TRUE_ES.copy()
     depth = -c[:, 2]
     for i in range(len(c)):
         if i == 0 or ph[i] != ph[i - 1]:
-            est.phase, est._phase_start = ph[i], est.n  # no online updates: only the batch
+            capture.begin(ph[i])
         f = depth[i] / sp.compliance_m_per_n
-        est.observe(t[i], make_T(R_e[i], p_e[i]),
-                    Contact(True, f / sp.newton_per_unit, f, c[i, 0], c[i, 1], 9, 100.0))
-    return est, pp
+        capture.observe(t[i], make_T(R_e[i], p_e[i]),
+                        Contact(True, f / sp.newton_per_unit, f, c[i, 0], c[i, 1], 9, 100.0))
+    return _Captured(capture, pp), pp
 
 
 def test_residual_above_the_noise_models_prediction_is_a_warning():

@@ -17,6 +17,7 @@ from tactcal.devices import TactileFrame
 from tactcal.errors import RefusedFrame
 from tactcal.estimators.batch import poses_at, refine
 from tactcal.estimators.kinematic_error import KinematicUncertainty
+from tactcal.estimators.solve import solve_capture
 from tactcal.frames import exp_so3, make_T
 from tactcal.kinematics import ArmModel
 from tactcal.perception.pairing import PosePairing
@@ -56,13 +57,14 @@ def test_the_yaml_carries_the_delay_and_reads_it_back(delayed):
 def test_a_delay_beyond_the_profiles_bound_is_refused_with_its_figure(delayed, profiles):
     result, _ = delayed
     rp, sp, pp = profiles
-    est = result.estimator
-    est.sensor = sp.model_copy(update={"max_sensor_delay_s": 0.01})
-    batch = est.refine(KinematicUncertainty(ArmModel(rp), rp.kinematic_accuracy), pp.object,
-                       pp.quality)
+    est, capture = result.estimator, result.capture
+    capture.sensor = sp.model_copy(update={"max_sensor_delay_s": 0.01})
+    batch = solve_capture(capture, est.e_R_s, est.r_es, pp.estimators,
+                          KinematicUncertainty(ArmModel(rp), rp.kinematic_accuracy), pp.object,
+                          pp.quality)
     with pytest.raises(RefusedFrame, match=r"lag the robot's clock by 1\d\.\d \+- 0\.\d ms, "
                                            r"more than the 10 ms"):
-        check_frame(est.dataset(("teach_in", "ep1", "ep3", "ep2", "retreat")), batch,
+        check_frame(capture.dataset(("teach_in", "ep1", "ep3", "ep2", "retreat")), batch,
                     pp.quality)
 
 

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from tactcal.devices import ControlMode
+from tactcal.estimators.capture import Capture
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator
+from tactcal.estimators.solve import solve_capture
 from tactcal.kinematics import ArmModel
 from tactcal.perception.pairing import PosePairing
 from tactcal.perception.tactile import NO_CONTACT, FeatureExtractor
@@ -44,22 +46,28 @@ def reestimate(path, rp, sp, pp):
     """The estimators alone over the recorded ticks, as `calibrate --replay` does."""
     session = open_session(path)
     arm, fx = ArmModel(rp), FeatureExtractor(sp)
-    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in)
+    capture = Capture(sp)
+    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in, capture=capture)
     pairing = PosePairing()
     for item in session.stream():
         if isinstance(item, SessionEvent):
             if item.kind == "phase_start":
+                capture.begin(item.text)
                 est.begin(item.text)
             elif item.kind == "phase_end":
                 est.end()
+                capture.end()
             continue
         state, frame, _, _ = item
         contact = NO_CONTACT if frame is None else fx(frame.pressure)
         g_T_e, _ = arm.fk_jacobian(state.q)
         pairing.add(state.host_time, g_T_e)
-        est.observe(*pairing.pair(frame), contact, q=state.q)
+        t, pose = pairing.pair(frame)
+        capture.observe(t, pose, contact, q=state.q)  # the capture first: the estimators read it
+        est.observe(t, pose, contact, q=state.q)
     kin = KinematicUncertainty(arm, rp.kinematic_accuracy)  # as the live run's batch
-    return est.refine(kin, pp.object, pp.quality), session
+    return solve_capture(capture, est.e_R_s, est.r_es, pp.estimators, kin, pp.object,
+                         pp.quality), session
 
 
 def test_reestimation_gives_the_identical_frame(live):

@@ -33,6 +33,7 @@ class ControlTick:
     """One tick of the calibration's inner loop, over synthetic but realistic inputs."""
 
     def __init__(self, robot_profile, sensor_profile, procedure) -> None:
+        from tactcal.estimators.capture import Capture
         from tactcal.estimators.pipeline import CalibrationEstimator
         from tactcal.kinematics import ArmModel
         from tactcal.perception.tactile import FeatureExtractor, taxel_centres
@@ -41,7 +42,10 @@ class ControlTick:
         self.arm = ArmModel(robot_profile)
         self.features = FeatureExtractor(sensor_profile)
         self.servo = TactileServo(self.arm, robot_profile, procedure.servo)
-        self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in)
+        self.capture = Capture(sensor_profile)
+        self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
+                                        capture=self.capture)
+        self.capture.begin("ep2")
         self.est.begin("ep2")
         self.goal = ServoGoal(c_goal=np.zeros(2), k_c=procedure.ep2.k_contact)
         # a pressure blob circling 1 mm around the pad's centre, at about the desired force
@@ -62,6 +66,7 @@ class ControlTick:
         self.k += 1
         contact = self.features(self.images[self.k % 64])
         g_T_e, J = self.arm.fk_jacobian(q)
+        self.capture.observe(t, g_T_e, contact)  # as the observation path: capture, then steer
         self.est.observe(t, g_T_e, contact)
         tw = self.servo.twist(g_T_e, self.e_R_s, self.r_es, contact, self.goal)
         return self.servo.step(J, tw, dt)

@@ -329,7 +329,8 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
         result = CalibrationResult(frame=frame, online_e_R_s=est.e_R_s.copy(),
                                    online_r_es=est.r_es.copy(), batch=info["batch"], phases=[],
                                    robot_time_s=0.0, ticks=info["ticks"],
-                                   warnings=list(info["batch"].warnings), estimator=est)
+                                   warnings=list(info["batch"].warnings), estimator=est,
+                                   capture=info["capture"])
         _write_report(report, result, truth, force, f"the tool frame is in {output}")
     if truth is not None:
         e = pose_error(frame.T, truth)

@@ -13,8 +13,10 @@ Phase by phase (paper Sec. III-B):
   on the slide too.
 - ``ep3``: EST3 translation, online.
 - ``ep2``: EST2 normal, online.
-Afterwards :meth:`refine` runs the batch solve (:mod:`tactcal.estimators.solve`) over the
-captured contact samples (:meth:`dataset`, :mod:`tactcal.estimators.dataset`).
+The samples themselves are the run's :class:`~tactcal.estimators.capture.Capture`, which the
+observation path fills before the estimators see each one; they only steer the run. The batch
+solve over the capture (:func:`tactcal.estimators.solve.solve_capture`) starts from their
+estimate.
 """
 
 from __future__ import annotations
@@ -25,34 +27,26 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tactcal.estimators.angle import estimate_alpha, principal_axis
-from tactcal.estimators.batch import BatchResult
-from tactcal.estimators.dataset import ContactSamples
+from tactcal.estimators.capture import CONTACT_PHASES, EDGE_MARGIN_M, Capture
 from tactcal.estimators.diagnosis import Handedness, NormalLag, handedness, normal_lag
 from tactcal.estimators.information import InformationMonitor
-from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.normal import NormalEstimator
 from tactcal.estimators.signals import contact_velocity, flange_velocity
 from tactcal.estimators.solve import (  # noqa: F401 - re-exported: the run's and the gate's
-    BatchSolve,
     EstimationError,
     frame_too_uncertain,
 )
 from tactcal.estimators.translation import TranslationEstimator, regressor_target
 from tactcal.frames import Rz, frame_from_normal, rotation_angle
-from tactcal.perception.tactile import Contact, taxel_centres
+from tactcal.perception.tactile import Contact
 from tactcal.perception.taxel_health import EXCLUDE_PITCHES, FaultyTaxel
 from tactcal.phases import Phase
 from tactcal.profile import (
     EstimatorParams,
     ExploreParams,
-    ObjectParams,
-    QualityParams,
     SensorProfile,
     TeachInParams,
 )
-
-CONTACT_PHASES = tuple(p.value for p in (Phase.SETTLE, Phase.EP1, Phase.EP2, Phase.EP3, Phase.GOTO))
-EDGE_MARGIN_M = 0.006  # blobs cut by the pad's edge bias their centroids: the batch skips them
 
 
 def align_normal(R: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -89,27 +83,21 @@ class Trace:
 
 
 class CalibrationEstimator:
+    """The online estimators over a run's :class:`Capture`: each :meth:`observe` comes after
+    the capture took the same sample (the observation path keeps that order)."""
+
     def __init__(self, sensor: SensorProfile, params: EstimatorParams, teach: TeachInParams,
-                 explore: ExploreParams | None = None) -> None:
+                 explore: ExploreParams | None = None, capture: Capture | None = None) -> None:
         self.sensor = sensor
         self.p = params
         self.teach = teach
+        self.capture = capture if capture is not None else Capture(sensor)
         # what the contacts so far pin: the procedure's stop rules read it
         self.information = InformationMonitor((explore or ExploreParams()).correlation_s,
                                               sensor.pitch_m)
         self._info_t: float | None = None
         self._info_c = np.zeros(2)
         self._info_half = np.array(sensor.size_m) / 2.0 - EDGE_MARGIN_M
-        cap = 1 << 16
-        self._t = np.zeros(cap)
-        self._pe = np.zeros((cap, 3))
-        self._Re = np.zeros((cap, 3, 3))
-        self._c = np.zeros((cap, 3))
-        self._ok = np.zeros(cap, bool)
-        self._phase = np.zeros(cap, dtype=object)
-        self._q: np.ndarray | None = None  # measured joints per sample, when given
-        self._exclude_xy = np.zeros((0, 2))  # faulty taxels' centres (m): contacts kept away
-        self.n = 0
         self.phase = ""
         self._phase_start = 0
         self.e_R_s: np.ndarray | None = None  # current estimate of e_R_s
@@ -125,17 +113,16 @@ class CalibrationEstimator:
         self._half = max(self.p.derivative_window, self.p.velocity_window) // 2
         self._lag = self._half + self.p.median_window // 2 + 1
 
+    @property
+    def n(self) -> int:
+        """The samples captured so far."""
+        return self.capture.n
+
     # ------------------------------------------------------------------ feeding
 
-    def _grow(self) -> None:
-        for name in ("_t", "_pe", "_Re", "_c", "_ok", "_phase", "_q"):
-            a = getattr(self, name)
-            if a is not None:
-                setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
-
     def begin(self, phase: Phase | str) -> None:
-        self.phase = Phase(phase).value  # the recorded name: the sample arrays hold plain strings
-        self._phase_start = self.n
+        self.phase = Phase(phase).value
+        self._phase_start = self.capture.n
         if phase in ("ep1", "ep2") and self.e_R_s is not None:
             if self._normal is None:
                 self._normal = NormalEstimator(self.e_R_s[:, 2], self.p.gamma_n, self.p.beta_n)
@@ -145,26 +132,10 @@ class CalibrationEstimator:
 
     def observe(self, t: float, g_T_e: np.ndarray, contact: Contact,
                 q: np.ndarray | None = None) -> None:
-        """One sample; ``q`` (the measured joints of the tick) lets the batch covariance carry
-        the arm's kinematic uncertainty."""
-        k = self.n
-        if k >= len(self._t):
-            self._grow()
-        if q is not None:
-            if self._q is None:
-                self._q = np.zeros((len(self._t), len(q)))
-            self._q[k] = q
-        self._t[k] = t
-        self._pe[k] = g_T_e[:3, 3]
-        self._Re[k] = g_T_e[:3, :3]
-        ok = contact.found
-        self._ok[k] = ok
-        if ok:
-            self._c[k] = (contact.x, contact.y, -self.sensor.compliance_m_per_n * contact.force_n)
-        self._phase[k] = self.phase
-        self.n = k + 1
-        if ok and k % self.p.update_every == 0:
-            self._add_information(t, g_T_e[:3, :3], self._c[k])
+        """The sample the capture took last: it steers the estimates and the information."""
+        k = self.capture.n - 1
+        if contact.found and k % self.p.update_every == 0:
+            self._add_information(t, g_T_e[:3, :3], self.capture.buffers()[3][k])
         if self.phase in ("ep1", "ep2", "ep3") and (k - self._phase_start) % self.p.update_every == 0:
             self._online_update()
 
@@ -183,34 +154,37 @@ class CalibrationEstimator:
         self.information.add(R_e, c, self.e_R_s, sigma, spacing_s, spacing_m)
 
     def _online_update(self) -> None:
-        m = self.n - 1 - self._lag
+        n = self.capture.n
+        m = n - 1 - self._lag
         lo = m - self._lag
         if lo < self._phase_start or self.e_R_s is None:
             return
-        if not self._ok[lo:self.n].all():
+        t_, pe, Re, c_, ok = self.capture.buffers()
+        if not ok[lo:n].all():
             return
-        v_e, w_e = flange_velocity(self._t, self._pe, self._Re, m, self.p.velocity_window // 2)
+        v_e, w_e = flange_velocity(t_, pe, Re, m, self.p.velocity_window // 2)
         if self.phase in ("ep1", "ep2") and self._normal is not None:
-            n = self._normal.update(v_e)
-            self.normal_trace.t.append(self._t[m])
+            n_hat = self._normal.update(v_e)
+            self.normal_trace.t.append(t_[m])
             self.normal_trace.phase.append(self.phase)
-            self.normal_trace.value.append(n.copy())
+            self.normal_trace.value.append(n_hat.copy())
         elif self.phase == "ep3" and self._trans is not None:
-            c, c_dot = contact_velocity(self._t, self._c[:, :2], m, self.p.median_window,
+            c, c_dot = contact_velocity(t_, c_[:, :2], m, self.p.median_window,
                                         self.p.derivative_window // 2)
-            c3 = np.array([c[0], c[1], self._c[m, 2]])
+            c3 = np.array([c[0], c[1], c_[m, 2]])
             y = regressor_target(self.e_R_s, c3, np.append(c_dot, 0.0), v_e, w_e)
             r = self._trans.update(w_e, y)
             self.r_es = r.copy()
-            self.translation_trace.t.append(self._t[m])
+            self.translation_trace.t.append(t_[m])
             self.translation_trace.phase.append(self.phase)
             self.translation_trace.value.append(r.copy())
 
     def end(self) -> dict:
         """Close the current phase; returns what it estimated."""
-        sl = slice(self._phase_start, self.n)
+        n = self.capture.n
+        sl = slice(self._phase_start, n)
         phase = self.phase
-        out: dict = {"phase": phase, "samples": self.n - self._phase_start}
+        out: dict = {"phase": phase, "samples": n - self._phase_start}
         if phase == "teach_in":
             out.update(self._end_teach_in(sl))
         elif phase == "ep1":
@@ -222,19 +196,21 @@ class CalibrationEstimator:
         elif phase == "ep3" and self._trans is not None:
             out["r_es"] = self.r_es.tolist()
         if self.e_R_s is not None and phase in ("teach_in", "ep1", "ep2", "ep3"):
-            self.snapshots.append(Snapshot(phase, float(self._t[self.n - 1]), self.e_R_s.copy(),
+            t_ = self.capture.buffers()[0]
+            self.snapshots.append(Snapshot(phase, float(t_[n - 1]), self.e_R_s.copy(),
                                            self.r_es.copy()))
         self.phase = ""
         return out
 
     def _end_teach_in(self, sl: slice) -> dict:
-        t, ok = self._t[sl], self._ok[sl]
+        t_, pe, Re, _, ok_ = self.capture.buffers()
+        t, ok = t_[sl], ok_[sl]
         if not ok.any():
             raise EstimationError("teach-in ended without a contact on the pad")
         first = int(np.argmax(ok))
         t_contact = t[first]
         use = (t >= t_contact - self.teach.window_s) & (t < t_contact)
-        pts = self._pe[sl][use]
+        pts = pe[sl][use]
         if len(pts) < 5:
             raise EstimationError("teach-in: the contact came before any approach was seen; start "
                                   "a few centimetres away from the tip and guide the tool to it")
@@ -245,15 +221,15 @@ class CalibrationEstimator:
                 f"{self.teach.window_s:.1f} s before the contact; guide it at least "
                 f"{self.teach.min_travel_m * 1000:.0f} mm straight towards the tip")
         d, linearity = principal_axis(pts)
-        R_e = self._Re[sl][first]
+        R_e = Re[sl][first]
         n_e = R_e.T @ d
         self.x_hint = np.array([1.0, 0.0, 0.0])
         self.e_R_s = frame_from_normal(n_e, self.x_hint)
         return {"normal": n_e.tolist(), "travel_m": travel, "linearity": linearity}
 
     def _end_ep1(self, sl: slice) -> dict:
-        ok = self._ok[sl]
-        pts = self._c[sl][ok][:, :2]
+        _, _, _, c_, ok_ = self.capture.buffers()
+        pts = c_[sl][ok_[sl]][:, :2]
         try:
             alpha, linearity, travel = estimate_alpha(pts)
         except ValueError as exc:
@@ -269,95 +245,30 @@ class CalibrationEstimator:
         self.ep1_results.append(res)
         return res
 
-    # ------------------------------------------------------------------ results
-
-    def _contact_mask(self) -> np.ndarray:
-        n = self.n
-        use = self._ok[:n] & np.isin(self._phase[:n], CONTACT_PHASES)
-        half = np.array(self.sensor.size_m) / 2.0 - EDGE_MARGIN_M
-        use &= np.all(np.abs(self._c[:n, :2]) <= half, axis=1)
-        if len(self._exclude_xy):  # blobs over a dead or hot taxel: their centroids are pulled
-            d = np.linalg.norm(self._c[:n, None, :2] - self._exclude_xy[None], axis=2)
-            use &= np.all(d > EXCLUDE_PITCHES * self.sensor.pitch_m, axis=1)
-        return use
-
-    def _exclude_faulty(self, faulty: Sequence[FaultyTaxel]) -> list[str]:
-        """Leave contacts near faulty taxels out of the fit; the warnings that say so."""
-        if not faulty:
-            self._exclude_xy = np.zeros((0, 2))
-            return []
-        before = int(np.count_nonzero(self._contact_mask()))
-        self._exclude_xy = self.faulty_xy(faulty)
-        left_out = before - int(np.count_nonzero(self._contact_mask()))
-        names = "; ".join(f.describe() for f in faulty)
-        return [f"{names}: the {left_out} contact samples within "
-                f"{EXCLUDE_PITCHES * self.sensor.pitch_m * 1000:.0f} mm of "
-                f"{'it' if len(faulty) == 1 else 'them'} were left out of "
-                "the fit (check the pad with `tactcal doctor --sensor URL --watch`)"]
-
-    def faulty_xy(self, faulty: Sequence[FaultyTaxel]) -> np.ndarray:
-        """(K, 2): the centres (m) of ``faulty`` taxels on the pad."""
-        xs, ys = taxel_centres(self.sensor)
-        return np.array([(xs[f.row, f.col], ys[f.row, f.col]) for f in faulty]).reshape(-1, 2)
+    # ------------------------------------------------------------------ steering
 
     def pinned(self, faulty: Sequence[FaultyTaxel] = ()) -> tuple[float, float]:
         """(translation, rotation): the worst 1-sigma (m, rad) the contacts so far allow, the
         noise part (:mod:`tactcal.estimators.information`), leaving out those the batch will
         leave out near the ``faulty`` taxels found so far."""
-        xy = self.faulty_xy(faulty)
+        xy = self.capture.faulty_xy(faulty)
         radius = EXCLUDE_PITCHES * self.sensor.pitch_m
         return self.information.pinned(xy, radius)
 
     def handedness(self) -> Handedness:
         """Whether the contacts so far move as the mirror image of the flange's motion (a
         mirrored or transposed taxel map), over the slides (EP1, the moves on the pad, EP2)."""
-        n = self.n
-        if self.e_R_s is None or n < 3:
+        a = self.capture.arrays()
+        if self.e_R_s is None or len(a["t"]) < 3:
             return Handedness(0.0, 0.0, 0)
-        ok = self._ok[:n] & np.isin(self._phase[:n], ("ep1", "goto", "ep2"))
-        return handedness(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.e_R_s,
-                          self.r_es)
+        ok = a["ok"] & np.isin(a["phase"], ("ep1", "goto", "ep2"))
+        return handedness(a["t"], a["p_e"], a["R_e"], a["c"], ok, self.e_R_s, self.r_es)
 
     def normal_lag(self) -> NormalLag:
         """How far the force reading lags the flange's travel along the normal, over the
         position-controlled contacts so far."""
-        n = self.n
-        if self.e_R_s is None or n < 3:
+        a = self.capture.arrays()
+        if self.e_R_s is None or len(a["t"]) < 3:
             return NormalLag(0.0, 0.0)
-        ok = self._ok[:n] & np.isin(self._phase[:n], CONTACT_PHASES)
-        return normal_lag(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.e_R_s,
-                          self.r_es)
-
-    def dataset(self, finished: Sequence[str] = ()) -> ContactSamples:
-        """The captured contact samples the batch solve takes: every in-contact sample well
-        inside the pad (away from faulty taxels once :meth:`refine` has named them).
-        ``finished``: the run's phases that ended, as the run or its recording says (the
-        gate's; the solve does not read them)."""
-        n, use = self.n, self._contact_mask()
-        return ContactSamples(self._t[:n][use], self._pe[:n][use], self._Re[:n][use],
-                              self._c[:n][use], self._phase[:n][use],
-                              self._q[:n][use] if self._q is not None else None,
-                              tuple(str(p) for p in finished))
-
-    def refine(self, kinematics: KinematicUncertainty | None = None,
-               obj: ObjectParams | None = None, quality: QualityParams | None = None,
-               faulty: Sequence[FaultyTaxel] = (),
-               ) -> BatchResult:
-        """The batch frame over the captured samples (:class:`BatchSolve`), started from the
-        online estimate. Contacts near ``faulty`` taxels are left out."""
-        if self.e_R_s is None:
-            raise EstimationError("no rotation estimate: the primitives did not run")
-        taxel_warnings = self._exclude_faulty(faulty)
-        solve = BatchSolve(self.sensor, self.p, self.e_R_s, self.r_es)
-        return solve(self.dataset(), kinematics, obj or ObjectParams(), quality or QualityParams(),
-                     t0=float(self._t[0]) if self.n else 0.0, taxel_warnings=taxel_warnings)
-
-    @property
-    def samples(self) -> int:
-        return self.n
-
-    def arrays(self) -> dict:
-        """The raw sample arrays (for reports)."""
-        n = self.n
-        return {"t": self._t[:n], "p_e": self._pe[:n], "R_e": self._Re[:n], "c": self._c[:n],
-                "ok": self._ok[:n], "phase": self._phase[:n]}
+        ok = a["ok"] & np.isin(a["phase"], CONTACT_PHASES)
+        return normal_lag(a["t"], a["p_e"], a["R_e"], a["c"], ok, self.e_R_s, self.r_es)

@@ -14,10 +14,12 @@ from dataclasses import replace
 import numpy as np
 
 from tactcal.estimators.batch import PAD_XY, BatchResult, poses_at, refine
+from tactcal.estimators.capture import Capture
 from tactcal.estimators.consistency import GraspChange, grasp_change
 from tactcal.estimators.dataset import ContactSamples
 from tactcal.estimators.diagnosis import left_handed_message, structure_message
 from tactcal.estimators.kinematic_error import KinematicUncertainty
+from tactcal.perception.taxel_health import FaultyTaxel
 from tactcal.profile import EstimatorParams, ObjectParams, QualityParams, SensorProfile
 
 # a batch residual this many times the noise model's prediction is a warning: the rms over
@@ -51,6 +53,21 @@ def frame_too_uncertain(cov: np.ndarray, quality: QualityParams) -> str | None:
 
 class EstimationError(RuntimeError):
     """The data of a phase cannot give an estimate; the message says what to change."""
+
+
+def solve_capture(capture: Capture, e_R_s: np.ndarray | None, r_es: np.ndarray,
+                  params: EstimatorParams, kinematics: KinematicUncertainty | None = None,
+                  obj: ObjectParams | None = None, quality: QualityParams | None = None,
+                  faulty: Sequence[FaultyTaxel] = ()) -> BatchResult:
+    """The batch frame over a capture (:class:`BatchSolve`), started from the estimate
+    ``e_R_s``, ``r_es``. Contacts near ``faulty`` taxels are left out, of this solve and of
+    the capture's dataset the gate reads after it."""
+    if e_R_s is None:
+        raise EstimationError("no rotation estimate: the primitives did not run")
+    taxel_warnings = capture.exclude_faulty(faulty)
+    solve = BatchSolve(capture.sensor, params, e_R_s, r_es)
+    return solve(capture.dataset(), kinematics, obj or ObjectParams(), quality or QualityParams(),
+                 t0=capture.t0, taxel_warnings=taxel_warnings)
 
 
 class BatchSolve:

@@ -2,7 +2,9 @@
 
 Per tick: the contact features of the taxel frame the tick used (Eq. 1), and
 the flange pose of the instant that frame was sampled (:mod:`tactcal.perception.pairing`),
-handed to a :class:`PhaseSink` between its ``begin(phase)`` and ``end()``. The
+handed to a :class:`PhaseSink` between its ``begin(phase)`` and ``end()``, and first to the
+run's capture where it has one (:class:`tactcal.estimators.capture.Capture`, the sample store
+the sink reads its windows from and the batch solve takes). The
 live tick loop (:mod:`tactcal.run.loop`, also when its devices are ``replay://``
 drivers) and offline re-estimation (:mod:`tactcal.run.reestimate`) both feed an
 :class:`Observer`, so a recording gives the live run's numbers bit for bit.
@@ -37,10 +39,13 @@ class PhaseSink(Protocol):
 
 
 class Observer:
-    """Contact features and pose pairing in front of a :class:`PhaseSink`."""
+    """Contact features and pose pairing in front of a :class:`PhaseSink` (and of the run's
+    ``capture``, a sink that keeps each sample before ``sink`` steers by it)."""
 
-    def __init__(self, sensor_profile: SensorProfile, sink: PhaseSink) -> None:
+    def __init__(self, sensor_profile: SensorProfile, sink: PhaseSink,
+                 capture: PhaseSink | None = None) -> None:
         self.sink = sink
+        self.capture = capture
         self._features = FeatureExtractor(sensor_profile)
         self._pairing = PosePairing()
         self.taxel_health = TaxelHealth(sensor_profile)  # dead or hot taxels, from the run
@@ -62,10 +67,15 @@ class Observer:
         self._pairing.sensor_delay_s = float(delay_s)
 
     def begin(self, phase: Phase | str) -> None:
+        if self.capture is not None:
+            self.capture.begin(Phase(phase))
         self.sink.begin(Phase(phase))
 
     def end(self) -> dict:
-        return self.sink.end()
+        out = self.sink.end()
+        if self.capture is not None:
+            self.capture.end()
+        return out
 
     def observe(self, host_time: float, g_T_e: np.ndarray,
                 frame: TactileFrame | FrameSample | None, contact: Contact,
@@ -75,4 +85,6 @@ class Observer:
         (and the tick's joints, for the arm's kinematic uncertainty)."""
         self._pairing.add(host_time, g_T_e)
         t, pose = self._pairing.pair(frame)
+        if self.capture is not None:
+            self.capture.observe(t, pose, contact, q=q)
         self.sink.observe(t, pose, contact, q=q)

@@ -13,7 +13,7 @@ of the (up to four) neighbours keeps one faulty neighbour from making a healthy
 taxel look faulty.
 
 Samples whose contact lies within :data:`EXCLUDE_PITCHES` pitches of a faulty
-taxel are left out of the batch fit (:meth:`CalibrationEstimator.refine`), with a
+taxel are left out of the batch fit (:func:`tactcal.estimators.solve.solve_capture`), with a
 warning that names the taxel.
 """
 

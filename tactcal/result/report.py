@@ -182,7 +182,7 @@ def write_calibration_report(result, out_dir: Path, truth: np.ndarray | None = N
         "error (mm)" if truth is not None else "r_es (mm)",
         "translation estimate over EP3 (online, Eq. 12-14)"
         + (", minus the truth" if truth is not None else ""), scale=1000.0))
-    arr = est.arrays()
+    arr = est.capture.arrays()
     files["contacts.png"] = _png(_contacts_figure(
         arr, ["settle", "ep1", "goto", "ep3", "ep2"], "contact on the pad, per phase (sensor frame)",
         est.sensor.size_m))

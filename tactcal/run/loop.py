@@ -89,7 +89,7 @@ class TickLoop:
     def __init__(self, robot: Robot, sensor: TactileSensor, robot_profile: RobotProfile,
                  sensor_profile: SensorProfile, procedure: ProcedureProfile, sink: PhaseSink,
                  recorder: Recorder | None = None, reporter: Reporter | None = None,
-                 arm: ArmModel | None = None) -> None:
+                 arm: ArmModel | None = None, capture: PhaseSink | None = None) -> None:
         self.robot = robot
         self._compares_force = isinstance(robot, ComparesForce)
         self.sensor = sensor
@@ -98,7 +98,7 @@ class TickLoop:
         self.pp = procedure
         self.arm = arm or ArmModel(robot_profile)
         warm_up()  # compiled kernels now, not in the first cycle that needs them
-        self.observer = Observer(sensor_profile, sink)
+        self.observer = Observer(sensor_profile, sink, capture)
         self.servo = TactileServo(self.arm, robot_profile, procedure.servo,
                                   sensor_profile.compliance_m_per_n)
         self.rec = recorder or NullRecorder()

@@ -8,9 +8,10 @@
 
 The tick itself (sense, safety checks, servo, command, record) and the safe
 stop on every fault live in :mod:`tactcal.run.loop`, shared with the
-verification; here the estimator observes every tick (it is the loop's sink,
-fed through :class:`tactcal.perception.observation.Observer`) and the servo steers with
-its current estimate.
+verification; here every tick's sample goes to the run's capture and then to the online
+estimators (the loop's sink, both fed through :class:`tactcal.perception.observation.Observer`),
+the servo steers with their current estimate, and the batch solve and the gate take the
+capture.
 """
 
 from __future__ import annotations
@@ -23,9 +24,11 @@ from tactcal import __version__
 from tactcal.devices import ControlMode, Robot, TactileSensor
 from tactcal.errors import ContactLost, DeviceError, RefusedFrame, SafetyStop
 from tactcal.estimators.batch import BatchResult
+from tactcal.estimators.capture import Capture
 from tactcal.estimators.diagnosis import lagging_message, mirrored_message
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
+from tactcal.estimators.solve import solve_capture
 from tactcal.frames import rotation_angle
 from tactcal.kinematics import ArmModel
 from tactcal.phases import Phase
@@ -60,6 +63,7 @@ class CalibrationResult:
     ticks: int
     warnings: list[str] = field(default_factory=list)
     estimator: CalibrationEstimator | None = None
+    capture: Capture | None = None
 
 
 class Calibration(TickLoop):
@@ -72,10 +76,11 @@ class Calibration(TickLoop):
                  sensor_profile: SensorProfile, procedure: ProcedureProfile,
                  recorder: Recorder | None = None, reporter: Reporter | None = None,
                  arm: ArmModel | None = None) -> None:
+        self.capture = Capture(sensor_profile)
         self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
-                                        procedure.explore)
+                                        procedure.explore, self.capture)
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self.est,
-                         recorder=recorder, reporter=reporter, arm=arm)
+                         recorder=recorder, reporter=reporter, arm=arm, capture=self.capture)
 
     # ------------------------------------------------------------------ the loop's hook
 
@@ -114,15 +119,16 @@ class Calibration(TickLoop):
                                      f"{lagging_message(lag)}") from None
             raise
         try:
-            batch = self.est.refine(KinematicUncertainty(self.arm, self.rp.kinematic_accuracy),
-                                    self.pp.object, self.pp.quality,
-                                    faulty=self.observer.taxel_health.faulty())
+            batch = solve_capture(self.capture, self.est.e_R_s, self.est.r_es, self.pp.estimators,
+                                  KinematicUncertainty(self.arm, self.rp.kinematic_accuracy),
+                                  self.pp.object, self.pp.quality,
+                                  faulty=self.observer.taxel_health.faulty())
         except EstimationError as exc:
             raise SafetyStop(str(exc)) from None
         result = self._result(batch)
         try:
-            capture = self.est.dataset([p.get("phase") for p in self.phases])
-            check_frame(capture, batch, self.pp.quality)
+            check_frame(self.capture.dataset([p.get("phase") for p in self.phases]), batch,
+                        self.pp.quality)
         except RefusedFrame as exc:
             self.rec.event(self._t_last, "refused", str(exc))
             exc.result = result  # for benchmarks: what would have been written
@@ -227,4 +233,4 @@ class Calibration(TickLoop):
         return CalibrationResult(frame=frame, online_e_R_s=self.est.e_R_s.copy(),
                                  online_r_es=self.est.r_es.copy(), batch=batch, phases=self.phases,
                                  robot_time_s=self._moving_s, ticks=self.ticks, warnings=warnings,
-                                 estimator=self.est)
+                                 estimator=self.est, capture=self.capture)

@@ -1,9 +1,10 @@
 """Offline re-estimation: the estimators over a recorded session, without any hardware.
 
 The recorded ticks (measured joints, the taxel frame each tick used) and the
-recorded phase boundaries are fed to :class:`CalibrationEstimator` in their
+recorded phase boundaries are fed to a :class:`Capture` and the online estimators in their
 recorded order through the live loop's :class:`tactcal.perception.observation.Observer`,
-exactly as the live run fed them, so a simulated session with
+exactly as the live run fed them, and the same batch solve takes the capture
+(:func:`tactcal.estimators.solve.solve_capture`), so a simulated session with
 the same procedure gives the identical frame, bit for bit. The same validity
 gate as the live run's holds (:mod:`tactcal.result.gate`): a recording of a run
 that did not end normally (a safe stop, Ctrl-C, a file cut short even when read
@@ -19,8 +20,10 @@ from pathlib import Path
 
 from tactcal import __version__
 from tactcal.errors import RefusedFrame
+from tactcal.estimators.capture import Capture
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
+from tactcal.estimators.solve import solve_capture
 from tactcal.kinematics import ArmModel
 from tactcal.perception.observation import Observer
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
@@ -47,8 +50,9 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
         raise InputError(f"{path}: recorded with robot profile '{meta['robot']['name']}', "
                          f"not '{rp.name}': pass --robot-profile {meta['robot']['name']}")
     arm = ArmModel(rp)
-    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in, pp.explore)
-    observer = Observer(sp, est)
+    capture = Capture(sp)
+    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in, pp.explore, capture)
+    observer = Observer(sp, est, capture)
     open_phase = False
     fault = ""  # why the recorded run stopped, if it did
     fed = 0
@@ -77,8 +81,9 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
                 check_session(end)
             except RefusedFrame as exc:
                 raise RefusedFrame(f"{path}: {exc}") from None
-        batch = est.refine(KinematicUncertainty(arm, rp.kinematic_accuracy), pp.object,
-                           pp.quality, faulty=observer.taxel_health.faulty())
+        batch = solve_capture(capture, est.e_R_s, est.r_es, pp.estimators,
+                              KinematicUncertainty(arm, rp.kinematic_accuracy), pp.object,
+                              pp.quality, faulty=observer.taxel_health.faulty())
     except EstimationError as exc:
         # a run that stopped early (in teach-in, say) recorded too little for an estimate: the
         # gate says why it stopped
@@ -93,7 +98,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
         raise InputError(f"{path}: nothing to re-estimate: {exc}{stopped}") from None
     if gate:
         try:
-            check_frame(est.dataset(end.finished), batch, pp.quality)
+            check_frame(capture.dataset(end.finished), batch, pp.quality)
         except RefusedFrame as exc:
             raise RefusedFrame(f"{path}: {exc}") from None
     frame = tool_frame(batch, est.e_R_s, est.r_es, rp.flange_link, list(batch.warnings),
@@ -103,5 +108,5 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
                         "procedure_profile": pp.name})
     info = {"ticks": session.n_ticks, "complete": session.complete, "problem": session.problem,
             "truth": session.truth(), "batch": batch, "ended_normally": end.normal,
-            "end_problem": end.problem}
+            "end_problem": end.problem, "capture": capture}
     return frame, est, info
