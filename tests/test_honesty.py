@@ -225,6 +225,25 @@ def test_the_cells_biases_are_no_grasp_change_and_do_not_hide_a_step_in_the_roll
         assert abs(change.t - 600 * 0.02) <= 40 * 0.02
 
 
+def test_a_slip_in_the_first_second_of_contact_is_placed_where_it_happened():
+    # 30 samples (0.6 s) into EP1: the data before it are short, all that follows judges it
+    slip = make_T(exp_so3([0.0, 0.0, 2e-4]), [1e-4, -5e-5, 0.0])
+    for seed in range(3):
+        change = _biased_run(slip=slip, slip_at=30, seed=seed)
+        assert change.found and change.phase_before == change.phase_after == "ep1"
+        assert abs(change.t - 30 * 0.02) <= 10 * 0.02  # within a quarter of a block
+
+
+def test_a_slips_own_misfit_is_not_counted_as_noise():
+    # the residual level is taken with the change removed: four times the step, some sixteen
+    # times the statistic (left in, the step's misfit made the level grow with it)
+    def d2(size):
+        slip = make_T(exp_so3([0.0, 0.0, 2e-4]), [size, -size / 2, 0.0])
+        return _biased_run(slip=slip, slip_at=1000, seed=0).statistic
+
+    assert d2(4e-4) > 8 * d2(1e-4)
+
+
 def _estimator(noise, seed=0, slip=None, slip_at=None):
     """A CalibrationEstimator fed a synthetic run (its e_R_s, r_es set as the primitives would)."""
     sp = load_sensor("myrmex16")
