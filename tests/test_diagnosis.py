@@ -34,6 +34,19 @@ def test_a_right_map_is_a_rotation_and_a_mirrored_one_a_reflection():
     assert mirrored.mirrored and mirrored.det == pytest.approx(-1.0, abs=1e-6)
 
 
+def test_a_contact_that_moves_less_than_predicted_is_no_less_mirrored():
+    # foam that sticks, a pitch off: the contact covers 60 % of the predicted travel; the map is
+    # judged by its sign, not its size (unscaled, a reflection of 0.6 had det -0.36)
+    t, p_e, R_e, c, ok, e_R_s, r_es = _slides(True)
+    c0 = c[0]
+    short = c0 + 0.6 * (c - c0)
+    h = handedness(t, p_e, R_e, short, ok, e_R_s, r_es)
+    assert h.mirrored and h.det == pytest.approx(-1.0, abs=1e-6)
+    t, p_e, R_e, c, ok, e_R_s, r_es = _slides(False)
+    right = handedness(t, p_e, R_e, c[0] + 0.6 * (c - c[0]), ok, e_R_s, r_es)
+    assert not right.mirrored and right.det == pytest.approx(1.0, abs=1e-6)
+
+
 def test_one_direction_alone_cannot_tell():
     t, p_e, R_e, c, ok, e_R_s, r_es = _slides(True)
     ok[len(t) // 2:] = False

@@ -39,7 +39,7 @@ MIN_SPREAD = 0.2  # the second direction's share of the motion (eigenvalue ratio
 
 @dataclass
 class Handedness:
-    det: float  # of the 2 x 2 map, predicted -> observed contact motion on the pad
+    det: float  # of the 2 x 2 map, predicted -> observed contact motion on the pad, scaled
     spread: float  # smaller / larger eigenvalue of the predicted motions' scatter
     samples: int
 
@@ -80,11 +80,17 @@ def handedness(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
         A = np.linalg.solve(S, pred.T @ seen).T  # seen ~ A pred
     except np.linalg.LinAlgError:
         return Handedness(0.0, spread, int(len(pred)))
-    return Handedness(float(np.linalg.det(A)), spread, int(len(pred)))
+    # scaled to unit size (the root mean square of its singular values): a contact that moves
+    # less than the flange's travel predicts (foam that sticks, a pitch off) is no less
+    # mirrored, and a reflection is -1 whatever its scale
+    size2 = float(np.sum(A**2)) / 2.0
+    if not size2 > 0:
+        return Handedness(0.0, spread, int(len(pred)))
+    return Handedness(float(np.linalg.det(A)) / size2, spread, int(len(pred)))
 
 
-MIRRORED = ("the taxel map looks mirrored: over slides in {n} directions the contact moved on "
-            "the pad as the mirror image of the flange's motion (det {det:+.2f} of the map from "
+MIRRORED = ("the taxel map looks mirrored: over its moves in {n} directions the contact moved "
+            "on the pad as the mirror image of the flange's motion (det {det:+.2f} of the map from "
             "the one to the other, +1 for a right map). The module's rows or its columns are in "
             "the reverse order of the sensor profile's taxel_map, or rows and columns are "
             "swapped (the motion cannot tell which: they differ by a turn about the normal). "

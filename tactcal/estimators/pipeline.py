@@ -310,11 +310,13 @@ class CalibrationEstimator:
 
     def handedness(self) -> Handedness:
         """Whether the contacts so far move as the mirror image of the flange's motion (a
-        mirrored or transposed taxel map), over the slides (EP1, the moves on the pad, EP2)."""
+        mirrored or transposed taxel map), over the slides (EP1, the moves on the pad, EP2)
+        and EP3 (its servo's moves to hold the spot run the mirror way too: a goto along
+        EP1's line leaves the slides one direction only)."""
         n = self.n
         if self.e_R_s is None or n < 3:
             return Handedness(0.0, 0.0, 0)
-        ok = self._ok[:n] & np.isin(self._phase[:n], ("ep1", "goto", "ep2"))
+        ok = self._ok[:n] & np.isin(self._phase[:n], ("ep1", "goto", "ep3", "ep2"))
         return handedness(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.e_R_s,
                           self.r_es)
 
