@@ -76,6 +76,33 @@ class Hold(Primitive):
         return min(1.0, k.t / max(self.duration, 1e-9))
 
 
+class Settle(Primitive):
+    """Hold the force until the servo has it: within ``tolerance`` (a share of ``f_des``) for
+    ``steady_s`` on end, at most ``duration_s`` (then it ends anyway, as :class:`Hold`)."""
+
+    name = Phase.SETTLE
+
+    def __init__(self, f_des: float, tolerance: float, steady_s: float,
+                 duration_s: float) -> None:
+        self.f_des, self.tol, self.steady_s = f_des, tolerance, steady_s
+        self.duration = duration_s
+        self.max_s = duration_s + 1.0
+        self._since: float | None = None
+
+    def step(self, k: Tick) -> ServoGoal | None:
+        c = k.contact
+        if c.found and abs(c.force_n - self.f_des) <= self.tol * self.f_des:
+            self._since = k.t if self._since is None else self._since
+            if k.t - self._since >= self.steady_s:
+                return None
+        else:
+            self._since = None
+        return None if k.t >= self.duration else ServoGoal()
+
+    def progress(self, k: Tick) -> float:
+        return min(1.0, k.t / max(self.duration, 1e-9))
+
+
 class GotoContact(Primitive):
     """Slide until the contact sits at a goal point on the pad."""
 
@@ -105,15 +132,24 @@ def slide_towards(c: np.ndarray, goal: np.ndarray, speed: float, reach: float,
 
 
 class EP1(Primitive):
-    """Slide the pad along +x of the current estimate until the contact nears the border."""
+    """Slide the pad along +x of the current estimate until the contact nears the border.
+
+    With ``steer_rad``, the slide ends as soon as its trajectory gives the angle about the
+    normal (EST1) to that 1-sigma (after at least two taxel pitches): enough to steer the
+    motions that follow, which pin the rotation themselves.
+    """
 
     name = Phase.EP1
 
-    def __init__(self, p: EP1Params, sensor: SensorProfile) -> None:
+    def __init__(self, p: EP1Params, sensor: SensorProfile, steer_rad: float | None = None) -> None:
         self.p = p
         self.half = np.array(sensor.size_m) / 2.0 - p.border_m
         self.max_s = p.max_travel_m / p.speed_m_s + 3.0
         self._start: np.ndarray | None = None
+        self.steer_rad = steer_rad
+        self.pitch = sensor.pitch_m
+        self._pts: list[np.ndarray] = []
+        self.angle_std_rad: float | None = None
 
     def step(self, k: Tick) -> ServoGoal | None:
         c = k.contact
@@ -124,8 +160,30 @@ class EP1(Primitive):
                 return None
             if np.linalg.norm(c.xy - self._start) >= self.p.max_travel_m:
                 return None
+            if self.steer_rad is not None:
+                self._pts.append(c.xy)
+                if len(self._pts) % 25 == 0 and self._steered():
+                    return None
         ramp = min(1.0, k.t / 0.3)  # no step in velocity
         return ServoGoal(v_s=np.array([self.p.speed_m_s * ramp, 0.0]))
+
+    def _steered(self) -> bool:
+        """The trajectory so far fixes its direction to ``steer_rad`` (1-sigma): the
+        scatter across the line over its spread along it, one sample per pitch of travel
+        counted as independent (the taxels' bias pattern)."""
+        pts = np.array(self._pts)
+        centred = pts - pts.mean(axis=0)
+        evals = np.linalg.eigvalsh(centred.T @ centred / len(pts))
+        travel = float(np.linalg.norm(pts[-1] - pts[0]))
+        if travel < 2.0 * self.pitch or evals[1] <= 0.0:
+            return False
+        n_eff = travel / self.pitch
+        self.angle_std_rad = float(np.sqrt(max(evals[0], 0.0) / evals[1] / n_eff))
+        return self.angle_std_rad <= self.steer_rad
+
+    def report(self) -> dict:
+        return ({} if self.steer_rad is None or self.angle_std_rad is None
+                else {"angle_std_rad": self.angle_std_rad})
 
 
 class EP2(Primitive):
@@ -234,6 +292,117 @@ class EP3(Primitive):
 
     def report(self) -> dict:
         return {"cycles": self._j, "ended_early": self.ended_early} if self.enough else {}
+
+
+class ActiveEP3(Primitive):
+    """EP3 as active exploration: each roll cycle, and each slide of the contact to a goal on
+    the pad, is chosen when the one before it ends (:mod:`tactcal.exploration`); the contact
+    slides while the flange rolls. Ends at the end of a cycle (the flange back where the
+    cycle began) once ``done()``, at the latest after ``max_cycles`` rolls.
+
+    ``roll(t, contact_xy)`` gives (unit flange axis, signed peak rate rad/s) or None (nothing
+    left to roll for: a short still cycle, so that the slides can finish); ``goal(t,
+    contact_xy)`` gives the next goal on the pad or None (hold the contact where it is).
+    The amplitude ramps up over the first cycle and the roll is scaled down while the force
+    strays, as in :class:`EP3`.
+    """
+
+    name = Phase.EP3
+    STILL_S = 0.5  # a cycle without a roll: how often the end is asked meanwhile
+
+    def __init__(self, p: EP3Params, f_des: float, slide_speed: float, reach: float,
+                 roll: Callable[[float, np.ndarray], tuple[np.ndarray, float] | None],
+                 goal: Callable[[float, np.ndarray], np.ndarray | None],
+                 done: Callable[[], bool], max_cycles: int) -> None:
+        self.p, self.f_des = p, f_des
+        self.speed, self.reach = slide_speed, reach
+        self._roll, self._goal, self._done = roll, goal, done
+        self.max_cycles = max_cycles
+        self.max_s = max_cycles * p.period_s + 20.0
+        self._scale = 1.0
+        self._cycle_t0: float | None = None
+        self._cycle_s = 0.0
+        self._axis, self._rate = np.zeros(3), 0.0
+        self._rolls = 0
+        self._first = True
+        self._set: np.ndarray | None = None  # the moving contact goal (set-point) on the pad
+        self._target: np.ndarray | None = None
+        self._arrived_t: float | None = None
+        self.ended_early = False
+        self.slides = 0
+
+    def _next_cycle(self, k: Tick) -> bool:
+        """A cycle ended (or none began): choose the next one; False when the primitive ends."""
+        if self._cycle_t0 is not None:
+            self._cycle_t0 += self._cycle_s
+            if self._done():
+                self.ended_early = True
+                return False
+            if self._rolls >= self.max_cycles or k.t >= self.max_cycles * self.p.period_s:
+                return False
+        else:
+            self._cycle_t0 = k.t
+        chosen = self._roll(k.t, k.contact.xy)
+        if chosen is None:
+            self._axis, self._rate, self._cycle_s = np.zeros(3), 0.0, self.STILL_S
+        else:
+            self._axis, self._rate = np.asarray(chosen[0], float), float(chosen[1])
+            self._cycle_s = self.p.period_s
+            self._first = self._rolls == 0
+            self._rolls += 1
+        return True
+
+    def _slide(self, k: Tick) -> np.ndarray:
+        """The set-point's velocity on the pad; moves it towards the goal."""
+        c = k.contact.xy
+        if self._set is None:
+            self._set = c.copy()
+        if self._target is None or (
+                np.linalg.norm(self._target - self._set) < 1e-9
+                and (np.linalg.norm(c - self._target) < self.reach
+                     or k.t - (self._arrived_t or k.t) > 0.5)):
+            goal = self._goal(k.t, c)
+            self._set = c.copy()  # from where the contact is
+            self._target = self._set.copy() if goal is None else np.asarray(goal, float)
+            self._arrived_t = None
+            self._leg_t0 = k.t
+            if goal is not None:
+                self.slides += 1
+        d = self._target - self._set
+        dist = float(np.linalg.norm(d))
+        if dist < 1e-9:
+            self._arrived_t = self._arrived_t if self._arrived_t is not None else k.t
+            return np.zeros(2)
+        v = self.speed * min(1.0, (k.t - self._leg_t0) / 0.3)  # no step in velocity
+        step = min(dist, v * k.dt)
+        self._set = self._set + d / dist * step
+        return d / dist * (step / k.dt)
+
+    def step(self, k: Tick) -> ServoGoal | None:
+        c = k.contact
+        if not c.found:
+            return ServoGoal()
+        if (self._cycle_t0 is None or k.t - self._cycle_t0 >= self._cycle_s) \
+                and not self._next_cycle(k):
+            return None
+        v_c = self._slide(k)
+        tau = k.t - self._cycle_t0
+        w = np.zeros(3)
+        if self._rate:
+            env = min(1.0, 0.25 + 0.75 * tau / self._cycle_s) if self._first else 1.0
+            ferr = abs(self.f_des - c.force_n) / self.f_des
+            target = float(np.clip(1.5 - ferr * 1.5, 0.1, 1.0))  # full roll within 1/3 of f_des
+            self._scale += (target - self._scale) * min(1.0, k.dt / 0.1)
+            w = self._axis * (self._rate * env * self._scale
+                              * np.sin(2 * np.pi * tau / self._cycle_s))
+        # the contact follows the set-point: the pad moves against it
+        return ServoGoal(w_e=w, v_s=-v_c, c_goal=self._set, k_c=self.p.k_contact, pivot=True)
+
+    def progress(self, k: Tick) -> float:
+        return min(1.0, self._rolls / max(1, self.max_cycles))
+
+    def report(self) -> dict:
+        return {"cycles": self._rolls, "slides": self.slides, "ended_early": self.ended_early}
 
 
 class Retreat(Primitive):

@@ -26,13 +26,15 @@ from tactcal.estimators.batch import BatchResult
 from tactcal.estimators.diagnosis import lagging_message, mirrored_message
 from tactcal.estimators.kinematic_error import KinematicUncertainty
 from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
+from tactcal.exploration import ExplorationPlanner, PlannerState
 from tactcal.frames import rotation_angle
 from tactcal.kinematics import ArmModel
 from tactcal.loop import QuietReporter, Reporter, TickLoop
 from tactcal.phases import Phase
-from tactcal.primitives import EP1, EP2, EP3, Hold, Primitive, Retreat, TeachIn
+from tactcal.primitives import EP1, EP2, EP3, ActiveEP3, Hold, Primitive, Retreat, Settle, TeachIn
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import Recorder
+from tactcal.taxel_health import EXCLUDE_PITCHES
 from tactcal.toolframe import ToolFrame, tool_frame
 from tactcal.validity import check_frame
 
@@ -84,6 +86,8 @@ class Calibration(TickLoop):
             T_est = np.eye(4)
             T_est[:3, :3], T_est[:3, 3] = self.est.R_es, self.est.r_es
             self.rec.event(self._t_last, "estimate", observed.get("phase", ""), {"e_T_s": T_est})
+        if isinstance(prim, ActiveEP3):  # what was chosen, and why
+            observed["decisions"] = [d.as_dict() for d in self.planner.decisions]
         return observed
 
     def _tool(self) -> tuple[np.ndarray, np.ndarray]:
@@ -133,10 +137,18 @@ class Calibration(TickLoop):
         self._set_mode(ControlMode.GRAVITY)
         self._run(TeachIn(pp.teach_in.timeout_s))
         self._set_mode(ControlMode.POSITION)
-        self._run(Hold(pp.servo.settle_s))
-        self._run(EP1(pp.ep1, self.sp))
-        self._goto(np.zeros(2))
-        self._run(EP3(pp.ep3, pp.servo.f_des_n, self._translation_known if self._explore else None))
+        if self._active:
+            e = pp.explore
+            self._run(Settle(pp.servo.f_des_n, e.settle_tolerance, e.settle_steady_s,
+                             pp.servo.settle_s))
+            self._run(EP1(pp.ep1, self.sp, e.steer_angle_rad))
+            self._run(self._active_ep3())
+        else:
+            self._run(Hold(pp.servo.settle_s))
+            self._run(EP1(pp.ep1, self.sp))
+            self._goto(np.zeros(2))
+            self._run(EP3(pp.ep3, pp.servo.f_des_n,
+                          self._translation_known if self._explore else None))
         if self._explore and not self._translation_known():
             self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
                        f"to {self._targets[0] * 1000:.3f} mm"
@@ -187,6 +199,33 @@ class Calibration(TickLoop):
     @property
     def _explore(self) -> bool:
         return self.pp.explore.enabled
+
+    @property
+    def _active(self) -> bool:
+        return self.pp.explore.enabled and self.pp.explore.active
+
+    def _active_ep3(self) -> ActiveEP3:
+        """EP3 whose rolls and slides the planner chooses from the data (tactcal.exploration)."""
+        pp = self.pp
+        faulty = self.observer.taxel_health.faulty
+        self.planner = ExplorationPlanner(
+            self.rp, self.sp, pp, self.arm, self.est.information, self._targets,
+            lambda: (self.est.faulty_xy(faulty()), EXCLUDE_PITCHES * self.sp.pitch_m))
+
+        def state(xy: np.ndarray) -> PlannerState:
+            return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.R_es.copy(),
+                                self.est.r_es.copy(), np.asarray(xy, float))
+
+        def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float] | None:
+            r = self.planner.next_roll(t, state(xy), pp.ep3.period_s)
+            return None if r is None else (r.axis, r.rate)
+
+        def goal(t: float, xy: np.ndarray) -> np.ndarray | None:
+            return self.planner.next_goal(t, state(xy))
+
+        return ActiveEP3(pp.ep3, pp.servo.f_des_n, pp.ep2.speed_m_s, pp.ep2.reach_m, roll, goal,
+                         lambda: all(self.planner.known()),
+                         pp.ep3.cycles_per_axis * len(pp.ep3.axes))
 
     def _ep2(self) -> EP2:
         return EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,

@@ -342,8 +342,18 @@ class ExploreParams(_Strict):
     # successive contact samples share their error (a centroid bias lasts while the contact
     # stays on a taxel): one sample per this time counts as independent
     correlation_s: float = Field(0.5, gt=0.0, le=10.0)
-    ep2_min_goals: int = Field(5, ge=1, le=MAX_GOALS,
+    ep2_min_goals: int = Field(1, ge=1, le=MAX_GOALS,
                                description="EP2 reaches at least this many goals")
+    # active exploration (tactcal/exploration.py): EP3 chooses each roll and each slide of the
+    # contact by the information it adds per second; off: EP3 rolls x y z in passes
+    active: bool = True
+    # EP1 ends once its trajectory gives the angle about the normal to this 1-sigma: enough
+    # to steer what follows (the slides pin the rotation themselves)
+    steer_angle_rad: float = Field(0.02, gt=0.0, le=0.2)
+    # settle ends once the force is within this share of f_des for settle_steady_s (at the
+    # latest after servo.settle_s)
+    settle_tolerance: float = Field(0.15, gt=0.0, le=0.5)
+    settle_steady_s: float = Field(0.1, ge=0.0, le=5.0)
 
 
 class VerifyParams(_Strict):

@@ -50,7 +50,11 @@ explore:                   # when a primitive has seen enough (tactcal/estimator
   target_std_translation_m: 3.0e-4  # the noise part of the 1-sigma; EP3 rolls until it is met
   target_std_rotation_rad: 1.2e-3   # 0.07 deg; EP2 (and further rounds) until it is met
   correlation_s: 0.5       # one contact sample per this time counts as independent
-  ep2_min_goals: 5         # EP2 reaches at least this many goals of its square (of 6)
+  ep2_min_goals: 1         # EP2 reaches at least this many goals of its square (of 6)
+  active: true             # EP3 chooses each roll and slide by what it teaches per second
+  steer_angle_rad: 0.02    # EP1 ends once it gives the angle about the normal this well
+  settle_tolerance: 0.15   # settle ends once the force is this close to f_des (share) ...
+  settle_steady_s: 0.1     # ... for this long
 verify:                    # tactcal verify (docs/verify.md)
   pivot_angle_rad: 0.2     # each pivot turns the tool by +- this about the contact point
   pivot_quarter_s: 1.0     # 0 -> +a, +a -> 0, 0 -> -a, -a -> 0: each at least this long

@@ -18,6 +18,8 @@ the part exploring longer shrinks, which is what a stop rule must weigh.
 
 The queries give the 1-sigma the data allow in a set of directions with the other block
 (rotation or translation) taken as known, as the batch's per-primitive excitation report does.
+:meth:`InformationMonitor.predicted` adds planned samples (a motion not yet made) to the same
+sums, so a planner can ask what a motion would teach before making it.
 """
 
 from __future__ import annotations
@@ -45,6 +47,36 @@ def _worst_std(info: np.ndarray, directions: np.ndarray) -> float:
     return float(np.sqrt(1.0 / lam)) if lam > 1e-300 else float("inf")
 
 
+def sample_terms(R_e: np.ndarray, c_s: np.ndarray, R_es: np.ndarray,
+                 weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The summed (weighted J6^T J6, J6^T, weight) of samples (N,) with flange rotations
+    ``R_e`` (N, 3, 3), contacts ``c_s`` (N, 3) and weights ``weight`` (N,) (1 / sigma^2 times
+    each sample's independent share)."""
+    Rc = np.asarray(c_s, float) @ R_es.T  # R_es c, per sample
+    S = np.zeros((len(Rc), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -Rc[:, 2], Rc[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = Rc[:, 2], -Rc[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -Rc[:, 1], Rc[:, 0]
+    J6 = np.empty((len(Rc), 3, 6))
+    J6[:, :, :3] = -np.einsum("nij,njk->nik", R_e, S)
+    J6[:, :, 3:] = R_e
+    w = np.asarray(weight, float)
+    A = np.einsum("n,nji,njk->ik", w, J6, J6)
+    b = np.einsum("n,nji->ij", w, J6)
+    return A, b, float(w.sum())
+
+
+def marginal(A: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
+    """6 x 6 information of summed terms with the tip's centre marginalised out."""
+    return A - b @ b.T / w if w > 0.0 else np.zeros((6, 6))
+
+
+def block_eig(info: np.ndarray, block: slice) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and eigenvectors of one block (the other taken as known)."""
+    sub = info[block, block]
+    return np.linalg.eigh(0.5 * (sub + sub.T))
+
+
 class InformationMonitor:
     """Running information of the six tool parameters (rotation 0:3, translation 3:6, both in
     the flange's axes) from the contact samples seen so far."""
@@ -70,8 +102,7 @@ class InformationMonitor:
         J6[:, 3:] = R_e
         # of the samples within one correlation time, or one correlation length on the pad
         # (the taxels' bias pattern), only one counts as independent
-        share = max(spacing_s / self.correlation_s, spacing_m / self.correlation_m)
-        w = min(1.0, share) / (sigma_m * sigma_m)
+        w = self.weight(sigma_m, spacing_s, spacing_m)
         k = self.samples
         if k == len(self._w):
             self._A, self._b, self._w, self._xy = (np.concatenate([a, np.zeros_like(a)])
@@ -84,16 +115,31 @@ class InformationMonitor:
         """6 x 6 information with the tip's centre marginalised out, without the contacts
         within ``radius_m`` of any of the points ``exclude_xy`` (K, 2) on the pad (the batch
         leaves those near a dead or hot taxel out)."""
+        return marginal(*self.sums(exclude_xy, radius_m))
+
+    def sums(self, exclude_xy: np.ndarray | None = None,
+             radius_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+        """The summed terms (see :func:`sample_terms`) of the samples so far, without those
+        within ``radius_m`` of ``exclude_xy``."""
         n = self.samples
         keep = np.ones(n, bool)
         if exclude_xy is not None and len(exclude_xy):
             d = np.linalg.norm(self._xy[:n, None, :] - np.asarray(exclude_xy)[None], axis=2)
             keep = ~np.any(d <= radius_m, axis=1)
         w = float(self._w[:n][keep].sum())
-        if w <= 0.0:
-            return np.zeros((6, 6))
-        A, b = self._A[:n][keep].sum(axis=0), self._b[:n][keep].sum(axis=0)
-        return A - b @ b.T / w
+        return self._A[:n][keep].sum(axis=0), self._b[:n][keep].sum(axis=0), w
+
+    def weight(self, sigma_m: float, spacing_s: float, spacing_m: float) -> float:
+        """A sample's weight: 1 / sigma^2 times its independent share (see :meth:`add`)."""
+        share = max(spacing_s / self.correlation_s, spacing_m / self.correlation_m)
+        return min(1.0, share) / (sigma_m * sigma_m)
+
+    @staticmethod
+    def predicted(base: tuple[np.ndarray, np.ndarray, float],
+                  extra: tuple[np.ndarray, np.ndarray, float]) -> np.ndarray:
+        """6 x 6 information of the samples so far (``base``, from :meth:`sums`) and planned
+        ones (``extra``, from :func:`sample_terms`), the tip marginalised over both."""
+        return marginal(base[0] + extra[0], base[1] + extra[1], base[2] + extra[2])
 
     def std_in(self, block: slice, directions: np.ndarray, exclude_xy: np.ndarray | None = None,
                radius_m: float = 0.0) -> float:
