@@ -23,7 +23,9 @@ in nats), and a candidate's score is the drop of that sum per second of robot ti
 candidate is first cut to the bounds: the roll's peak rate to the profile's roll amplitude, the
 arm's angular and linear speed caps, the joints' speed (T1's where the profile has it) and
 acceleration, and the joints' travel inside their limits; the slide's goal to the pad inside
-``ep1.border_m`` of its edge and away from faulty taxels (their contacts do not count).
+``ep1.border_m`` of its edge and within the paper's square (``ep2.corners_taxel``: nearer
+the edge, the taxel health check has too few neighbours of a taxel pressed to judge it), and
+away from faulty taxels (their contacts do not count).
 
 The decisions read only the data (the information so far, the online estimate, the measured
 joints), so replaying a recording makes the same ones.
@@ -44,11 +46,14 @@ from tactcal.estimators.information import (
 )
 from tactcal.kinematics import ArmModel, dls_velocity
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
+from tactcal.tactile import taxel_to_metres
 
 ROT, TRA = slice(0, 3), slice(3, 6)
 PLAN_DT_S = 0.1  # the planned samples' spacing (s): fine enough for a 4 s cycle
 EIG_FLOOR = 1e-3  # of the target's information: a direction not seen at all counts this much
-SPEED_MARGIN = 0.8  # a plan uses at most this share of a joint's speed and acceleration bound
+PERIOD_SHARES = np.array([0.5, 0.75, 1.0, 1.5, 2.0])  # a roll's period, of ep3.period_s
+ROLL_SLIDE_SHARE = 0.5  # of the slide speed, while a roll runs
+SPEED_MARGIN = 0.9  # a plan uses at most this share of a joint's speed and acceleration bound
 
 
 def _axes() -> np.ndarray:
@@ -121,9 +126,10 @@ class Decision:
     bound: str = ""  # what cut the roll's rate, if anything
 
     def as_dict(self) -> dict:
-        return {"t": round(self.t, 3), "kind": self.kind, "what": self.what,
-                "gain_nats": round(self.gain_nats, 3), "per_s": round(self.per_s, 3),
-                "std_before": self.std_before, "std_after": self.std_after, "bound": self.bound}
+        return {"t": round(float(self.t), 3), "kind": self.kind, "what": self.what,
+                "gain_nats": round(float(self.gain_nats), 3), "per_s": round(float(self.per_s), 3),
+                "std_before": float(self.std_before), "std_after": float(self.std_after),
+                "bound": self.bound}
 
 
 @dataclass
@@ -158,12 +164,19 @@ class ExplorationPlanner:
         self.depth = depth
         self.half = np.array(sp.size_m) / 2.0 - pp.ep1.border_m
         self.slide_speed = pp.ep2.speed_m_s
+        # while the flange rolls the contact slides slower: the roll's pivot needs most of the
+        # arm's linear speed
+        self.roll_slide_speed = ROLL_SLIDE_SHARE * self.slide_speed
         lim = self.arm.limits
         t1 = getattr(self.robot, "fri", None)
         self.joint_speed = min(lim.v_max, getattr(t1, "t1_max_joint_velocity_rad_s", lim.v_max))
         self.joint_acc = lim.a_max
-        g = np.linspace(-1.0, 1.0, 5)
-        self.goals = np.array([(x, y) for x in g for y in g]) * self.half
+        # the goals: a grid over the paper's square (EP2's goals), inside the border
+        corners = np.array([taxel_to_metres(sp, col, row) for col, row in pp.ep2.corners_taxel])
+        lo = np.maximum(corners.min(axis=0), -self.half)
+        hi = np.minimum(corners.max(axis=0), self.half)
+        g = np.linspace(0.0, 1.0, 5)
+        self.goals = np.array([lo + (hi - lo) * (x, y) for x in g for y in g])
 
     # ------------------------------------------------------------------ the state of knowledge
 
@@ -202,12 +215,22 @@ class ExplorationPlanner:
         return np.linspace(0.0, dur, n), np.column_stack([xy, np.full(n, -self.depth)]), dur
 
     def next_goal(self, t: float, s: PlannerState) -> np.ndarray | None:
-        """The pad goal the contact should slide to next (None: the rotation is pinned)."""
+        """The pad goal the contact should slide to next (None: nothing left to slide for).
+
+        Once the rotation is pinned while the translation is not, the contact still slides,
+        to the goal furthest away: the rolls' samples count as independent sooner."""
         base = self._base()
         info = marginal(*base)
         std0, _ = worst(info, ROT)
         if std0 <= self.targets[1]:
-            return None
+            if worst(info, TRA)[0] <= self.targets[0]:
+                return None
+            c0 = np.asarray(s.contact_xy, float)
+            goal = self.goals[int(np.argmax(np.linalg.norm(self.goals - c0, axis=1)))]
+            self.decisions.append(Decision(t, "slide", f"({goal[0] * 1000:+.0f}, "
+                                           f"{goal[1] * 1000:+.0f}) mm", 0.0, 0.0, std0, std0,
+                                           "furthest: for the rolls"))
+            return goal.copy()
         d0 = deficit(info, ROT, self.targets[1])
         R_e = np.broadcast_to(s.g_T_e[:3, :3], (1, 3, 3))
         best = None
@@ -230,9 +253,10 @@ class ExplorationPlanner:
 
     # ------------------------------------------------------------------ rolls
 
-    def _rate_bound(self, axis: np.ndarray, s: PlannerState, period: float) -> tuple[float, float,
-                                                                                     str]:
-        """(peak rate, its sign, the bound that set it) for a roll about ``axis``."""
+    def _rate_bounds(self, axis: np.ndarray, s: PlannerState, period: float
+                     ) -> list[tuple[float, str]]:
+        """For a roll about ``axis`` swinging each way (+, -): the highest peak rate the bounds
+        allow, and the bound that sets it."""
         pp, rp = self.procedure, self.robot
         R_e = s.g_T_e[:3, :3]
         c = np.array([s.contact_xy[0], s.contact_xy[1], -self.depth])
@@ -241,17 +265,16 @@ class ExplorationPlanner:
         twist = np.concatenate([-np.cross(w, d), w])  # per rad/s, pivoting about the contact
         _, J = self.arm.fk_jacobian(s.q)
         dq = dls_velocity(J, s.q, twist)  # joint speed per rad/s of roll
-        slide = np.concatenate([R_e @ s.R_es[:, :2] @ np.array([self.slide_speed, 0.0]),
+        slide = np.concatenate([R_e @ s.R_es[:, :2] @ np.array([self.roll_slide_speed, 0.0]),
                                 np.zeros(3)])
         dq_slide = np.abs(dls_velocity(J, s.q, slide))  # a slide in any direction, about
-        peak = np.abs(dq)
         bounds = {"ep3.amplitude_rad_s": pp.ep3.amplitude_rad_s,
                   "max_angular_speed_rad_s": rp.max_angular_speed_rad_s}
         lin = float(np.linalg.norm(twist[:3]))
         if lin > 1e-9:
             bounds["max_linear_speed_m_s"] = max(
-                0.0, SPEED_MARGIN * rp.max_linear_speed_m_s - self.slide_speed) / lin
-        big = float(peak.max())
+                0.0, SPEED_MARGIN * rp.max_linear_speed_m_s - self.roll_slide_speed) / lin
+        big = float(np.abs(dq).max())
         if big > 1e-9:
             room = max(0.0, SPEED_MARGIN * self.joint_speed - float(dq_slide.max()))
             bounds["joint speed"] = room / big
@@ -259,20 +282,19 @@ class ExplorationPlanner:
             bounds["joint acceleration"] = SPEED_MARGIN * self.joint_acc * period / (
                 2.0 * np.pi * big)
         # the swing: one cycle turns by up to rate * period / pi, one way; the joints' travel
-        # must stay inside their limits (margins applied) on the side it goes
+        # must stay inside their limits (margins applied) on the side it goes, with half the
+        # room left for what the contact servo adds
         lim = self.arm.limits
-        best_sign, best_travel = 1.0, 0.0
+        out = []
         for sign in (1.0, -1.0):
             step = sign * dq * period / np.pi  # joint travel per rad/s of peak rate
             room = np.where(step > 0, lim.upper - s.q, s.q - lim.lower)
             with np.errstate(divide="ignore"):
                 r = np.where(np.abs(step) > 1e-12, room / np.abs(step), np.inf)
-            travel = float(max(0.0, r.min()))
-            if travel > best_travel:
-                best_sign, best_travel = sign, travel
-        bounds["joint limits"] = 0.5 * best_travel  # half the room: the contact servo moves too
-        key = min(bounds, key=bounds.get)
-        return float(bounds[key]), best_sign, key
+            each = {**bounds, "joint limits": 0.5 * float(max(0.0, r.min()))}
+            key = min(each, key=each.get)
+            out.append((sign * float(each[key]), key))
+        return out
 
     def _roll_terms(self, axis: np.ndarray, rate: float, period: float, s: PlannerState
                     ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -284,31 +306,39 @@ class ExplorationPlanner:
         R_e = s.g_T_e[:3, :3] @ exp_so3_many(axis[None] * theta[:, None])
         c = np.tile([s.contact_xy[0], s.contact_xy[1], -self.depth], (len(ts), 1))
         share = min(1.0, max(PLAN_DT_S / self.monitor.correlation_s,
-                             self.slide_speed * PLAN_DT_S / self.monitor.correlation_m))
+                             self.roll_slide_speed * PLAN_DT_S / self.monitor.correlation_m))
         return sample_terms(R_e, c, s.R_es, np.full(len(ts), share / self.sigma**2))
 
-    def next_roll(self, t: float, s: PlannerState, period: float) -> Roll | None:
-        """The roll of the next cycle (None: the translation is pinned)."""
+    def next_roll(self, t: float, s: PlannerState) -> Roll | None:
+        """The roll of the next cycle (None: the translation is pinned): the axis, the peak
+        rate and the period (``PERIOD_SHARES`` of ``ep3.period_s``, the swing at most the
+        profile's own, ``amplitude_rad_s x period_s / pi``) that add the most per second."""
         base = self._base()
         info = marginal(*base)
         std0, _ = worst(info, TRA)
         if std0 <= self.targets[0]:
             return None
         d0 = deficit(info, TRA, self.targets[0])
+        ep3 = self.procedure.ep3
+        swing = ep3.amplitude_rad_s * ep3.period_s / np.pi
         best = None
-        for axis in CANDIDATE_AXES:
-            rate, sign, bound = self._rate_bound(axis, s, period)
-            if rate <= 1e-3:
-                continue
-            after = InformationMonitor.predicted(base, self._roll_terms(axis, rate, period, s))
-            gain = d0 - deficit(after, TRA, self.targets[0])
-            if best is None or gain > best[0]:
-                best = (gain, axis, sign * rate, bound, worst(after, TRA)[0])
+        for period in ep3.period_s * PERIOD_SHARES:
+            for axis in CANDIDATE_AXES:
+                for rate, bound in self._rate_bounds(axis, s, period):
+                    if abs(rate) * period / np.pi > swing:
+                        rate, bound = np.sign(rate) * swing * np.pi / period, "the profile's swing"
+                    if abs(rate) <= 1e-3:
+                        continue
+                    after = InformationMonitor.predicted(
+                        base, self._roll_terms(axis, rate, period, s))
+                    gain = d0 - deficit(after, TRA, self.targets[0])
+                    if best is None or gain / period > best[0] / best[5]:
+                        best = (gain, axis, rate, bound, worst(after, TRA)[0], period)
         if best is None:
             return None
-        gain, axis, rate, bound, std1 = best
-        self.decisions.append(Decision(t, "roll", f"{axis_name(axis)} at {abs(rate):.2f} rad/s",
-                                       gain, gain / period, std0, std1,
-                                       bound if abs(rate) < self.procedure.ep3.amplitude_rad_s
-                                       - 1e-9 else ""))
+        gain, axis, rate, bound, std1, period = best
+        self.decisions.append(Decision(t, "roll", f"{'+' if rate > 0 else '-'}({axis_name(axis)}) "
+                                       f"at {abs(rate):.2f} rad/s "
+                                       f"for {period:.0f} s", gain, gain / period, std0, std1,
+                                       bound))
         return Roll(axis.copy(), rate, period)

@@ -300,7 +300,7 @@ class ActiveEP3(Primitive):
     slides while the flange rolls. Ends at the end of a cycle (the flange back where the
     cycle began) once ``done()``, at the latest after ``max_cycles`` rolls.
 
-    ``roll(t, contact_xy)`` gives (unit flange axis, signed peak rate rad/s) or None (nothing
+    ``roll(t, contact_xy)`` gives (unit flange axis, signed peak rate rad/s, period s) or None (nothing
     left to roll for: a short still cycle, so that the slides can finish); ``goal(t,
     contact_xy)`` gives the next goal on the pad or None (hold the contact where it is).
     The amplitude ramps up over the first cycle and the roll is scaled down while the force
@@ -310,15 +310,16 @@ class ActiveEP3(Primitive):
     name = Phase.EP3
     STILL_S = 0.5  # a cycle without a roll: how often the end is asked meanwhile
 
-    def __init__(self, p: EP3Params, f_des: float, slide_speed: float, reach: float,
-                 roll: Callable[[float, np.ndarray], tuple[np.ndarray, float] | None],
+    def __init__(self, p: EP3Params, f_des: float, slide_speed: float, roll_slide_speed: float,
+                 reach: float,
+                 roll: Callable[[float, np.ndarray], tuple[np.ndarray, float, float] | None],
                  goal: Callable[[float, np.ndarray], np.ndarray | None],
                  done: Callable[[], bool], max_cycles: int) -> None:
         self.p, self.f_des = p, f_des
-        self.speed, self.reach = slide_speed, reach
+        self.speed, self.roll_speed, self.reach = slide_speed, roll_slide_speed, reach
         self._roll, self._goal, self._done = roll, goal, done
         self.max_cycles = max_cycles
-        self.max_s = max_cycles * p.period_s + 20.0
+        self.max_s = 2.0 * max_cycles * p.period_s + 20.0
         self._scale = 1.0
         self._cycle_t0: float | None = None
         self._cycle_s = 0.0
@@ -338,7 +339,7 @@ class ActiveEP3(Primitive):
             if self._done():
                 self.ended_early = True
                 return False
-            if self._rolls >= self.max_cycles or k.t >= self.max_cycles * self.p.period_s:
+            if self._rolls >= self.max_cycles or k.t >= self.max_s - 2.0 * self.p.period_s:
                 return False
         else:
             self._cycle_t0 = k.t
@@ -347,7 +348,7 @@ class ActiveEP3(Primitive):
             self._axis, self._rate, self._cycle_s = np.zeros(3), 0.0, self.STILL_S
         else:
             self._axis, self._rate = np.asarray(chosen[0], float), float(chosen[1])
-            self._cycle_s = self.p.period_s
+            self._cycle_s = float(chosen[2])
             self._first = self._rolls == 0
             self._rolls += 1
         return True
@@ -373,7 +374,7 @@ class ActiveEP3(Primitive):
         if dist < 1e-9:
             self._arrived_t = self._arrived_t if self._arrived_t is not None else k.t
             return np.zeros(2)
-        v = self.speed * min(1.0, (k.t - self._leg_t0) / 0.3)  # no step in velocity
+        v = (self.roll_speed if self._rate else self.speed) * min(1.0, (k.t - self._leg_t0) / 0.3)
         step = min(dist, v * k.dt)
         self._set = self._set + d / dist * step
         return d / dist * (step / k.dt)

@@ -216,14 +216,15 @@ class Calibration(TickLoop):
             return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.R_es.copy(),
                                 self.est.r_es.copy(), np.asarray(xy, float))
 
-        def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float] | None:
-            r = self.planner.next_roll(t, state(xy), pp.ep3.period_s)
-            return None if r is None else (r.axis, r.rate)
+        def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+            r = self.planner.next_roll(t, state(xy))
+            return None if r is None else (r.axis, r.rate, r.period_s)
 
         def goal(t: float, xy: np.ndarray) -> np.ndarray | None:
             return self.planner.next_goal(t, state(xy))
 
-        return ActiveEP3(pp.ep3, pp.servo.f_des_n, pp.ep2.speed_m_s, pp.ep2.reach_m, roll, goal,
+        return ActiveEP3(pp.ep3, pp.servo.f_des_n, pp.ep2.speed_m_s,
+                         self.planner.roll_slide_speed, pp.ep2.reach_m, roll, goal,
                          lambda: all(self.planner.known()),
                          pp.ep3.cycles_per_axis * len(pp.ep3.axes))
 
