@@ -158,7 +158,7 @@ class Calibration(TickLoop):
             self._rounds_while_the_rotation_is_short()
         else:
             self._rounds_until_the_rotation_settles()
-        self._run(Retreat())
+        self._run(Retreat(speed_m_s=pp.explore.retreat_speed_m_s) if self._active else Retreat())
         self._set_mode(ControlMode.MONITOR)
 
     def _round(self, *primitives: Primitive) -> None:

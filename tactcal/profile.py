@@ -257,7 +257,7 @@ class TeachInParams(_Strict):
 
 
 class EP1Params(_Strict):
-    speed_m_s: float = Field(0.01, gt=0.0, le=0.05)
+    speed_m_s: float = Field(0.02, gt=0.0, le=0.05)
     border_m: float = Field(0.012, ge=0.0, le=0.05, description="stop this far inside the "
                             "pad's edge")
     max_travel_m: float = Field(0.06, gt=0.0, le=0.2)  # beyond any pad: the tip slid off it
@@ -354,6 +354,8 @@ class ExploreParams(_Strict):
     # latest after servo.settle_s)
     settle_tolerance: float = Field(0.15, gt=0.0, le=0.5)
     settle_steady_s: float = Field(0.1, ge=0.0, le=5.0)
+    # the retreat backs the pad 2 cm off the tip at this speed (the paper's: 0.01 m/s)
+    retreat_speed_m_s: float = Field(0.02, gt=0.0, le=0.05)
 
 
 class VerifyParams(_Strict):
@@ -767,7 +769,8 @@ def check_together(robot: RobotProfile, sensor: SensorProfile,
                            f"is above the arm's max_angular_speed_rad_s "
                            f"{robot.max_angular_speed_rad_s:g}")
     for key, v in (("ep1.speed_m_s", procedure.ep1.speed_m_s),
-                   ("ep2.speed_m_s", procedure.ep2.speed_m_s)):
+                   ("ep2.speed_m_s", procedure.ep2.speed_m_s),
+                   ("explore.retreat_speed_m_s", procedure.explore.retreat_speed_m_s)):
         if v > robot.max_linear_speed_m_s:
             raise ProfileError(f"{arm}: {key}: {v:g} m/s is above the arm's "
                                f"max_linear_speed_m_s {robot.max_linear_speed_m_s:g}")
