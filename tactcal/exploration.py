@@ -214,8 +214,10 @@ class ExplorationPlanner:
         xy = c0[None] + s[:, None] * (goal - c0)[None]
         return np.linspace(0.0, dur, n), np.column_stack([xy, np.full(n, -self.depth)]), dur
 
-    def next_goal(self, t: float, s: PlannerState) -> np.ndarray | None:
-        """The pad goal the contact should slide to next (None: nothing left to slide for).
+    def next_goal(self, t: float, s: PlannerState,
+                  across: np.ndarray | None = None) -> np.ndarray | None:
+        """The pad goal the contact should slide to next (None: nothing left to slide for);
+        with ``across`` (a direction on the pad), only goals at least 60 degrees off it.
 
         Once the rotation is pinned while the translation is not, the contact still slides,
         to the goal furthest away: the rolls' samples count as independent sooner."""
@@ -236,7 +238,11 @@ class ExplorationPlanner:
         best = None
         c0 = np.asarray(s.contact_xy, float)
         for goal in self.goals:
-            if np.linalg.norm(goal - c0) < 2.0 * self.sensor.pitch_m:
+            d = goal - c0
+            if np.linalg.norm(d) < 2.0 * self.sensor.pitch_m:
+                continue
+            if across is not None and abs(d @ across) > 0.5 * np.linalg.norm(d) * np.linalg.norm(
+                    across):
                 continue
             ts, c, dur = self._path(c0, goal)
             extra = sample_terms(np.repeat(R_e, len(ts), axis=0), c, s.R_es, self._weights(ts, c))

@@ -131,12 +131,18 @@ def slide_towards(c: np.ndarray, goal: np.ndarray, speed: float, reach: float,
     return ServoGoal(v_s=-(d / dist) * v)  # the contact moves against the pad
 
 
+# EP1 slides at least this many taxel pitches before its angle counts: the mirrored-map check
+# (tactcal.estimators.diagnosis.handedness) needs that much of a first direction beside the
+# slide across it that follows
+MIN_STEER_PITCHES = 3.0
+
+
 class EP1(Primitive):
     """Slide the pad along +x of the current estimate until the contact nears the border.
 
     With ``steer_rad``, the slide ends as soon as its trajectory gives the angle about the
-    normal (EST1) to that 1-sigma (after at least two taxel pitches): enough to steer the
-    motions that follow, which pin the rotation themselves.
+    normal (EST1) to that 1-sigma (after at least ``MIN_STEER_PITCHES`` taxel pitches): enough
+    to steer the motions that follow, which pin the rotation themselves.
     """
 
     name = Phase.EP1
@@ -150,10 +156,17 @@ class EP1(Primitive):
         self.pitch = sensor.pitch_m
         self._pts: list[np.ndarray] = []
         self.angle_std_rad: float | None = None
+        self.last_xy = np.zeros(2)  # the contact of its last tick in contact
+
+    @property
+    def first_xy(self) -> np.ndarray:
+        """The contact where the slide began (its last tick's if none was seen)."""
+        return self.last_xy if self._start is None else self._start
 
     def step(self, k: Tick) -> ServoGoal | None:
         c = k.contact
         if c.found:
+            self.last_xy = c.xy
             if self._start is None:
                 self._start = c.xy
             if np.any(np.abs(c.xy) >= self.half):
@@ -175,7 +188,7 @@ class EP1(Primitive):
         centred = pts - pts.mean(axis=0)
         evals = np.linalg.eigvalsh(centred.T @ centred / len(pts))
         travel = float(np.linalg.norm(pts[-1] - pts[0]))
-        if travel < 2.0 * self.pitch or evals[1] <= 0.0:
+        if travel < MIN_STEER_PITCHES * self.pitch or evals[1] <= 0.0:
             return False
         n_eff = travel / self.pitch
         self.angle_std_rad = float(np.sqrt(max(evals[0], 0.0) / evals[1] / n_eff))

@@ -141,8 +141,16 @@ class Calibration(TickLoop):
             e = pp.explore
             self._run(Settle(pp.servo.f_des_n, e.settle_tolerance, e.settle_steady_s,
                              pp.servo.settle_s))
-            self._run(EP1(pp.ep1, self.sp, e.steer_angle_rad))
-            self._run(self._active_ep3())
+            ep1 = EP1(pp.ep1, self.sp, e.steer_angle_rad)
+            self._run(ep1)
+            ep3 = self._active_ep3()
+            # the first slide on its own, across EP1's: two directions of slides show a
+            # mirrored taxel map before any roll (the contact runs off the wrong way)
+            first = self.planner.next_goal(0.0, self._planner_state(ep1.last_xy),
+                                           across=ep1.last_xy - ep1.first_xy)
+            if first is not None:
+                self._goto(first)
+            self._run(ep3)
         else:
             self._run(Hold(pp.servo.settle_s))
             self._run(EP1(pp.ep1, self.sp))
@@ -204,6 +212,12 @@ class Calibration(TickLoop):
     def _active(self) -> bool:
         return self.pp.explore.enabled and self.pp.explore.active
 
+    def _planner_state(self, xy: np.ndarray) -> PlannerState:
+        """What the planner decides from: the measured joints, the flange pose, the online
+        estimate, the contact now."""
+        return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.R_es.copy(),
+                            self.est.r_es.copy(), np.asarray(xy, float))
+
     def _active_ep3(self) -> ActiveEP3:
         """EP3 whose rolls and slides the planner chooses from the data (tactcal.exploration)."""
         pp = self.pp
@@ -212,16 +226,12 @@ class Calibration(TickLoop):
             self.rp, self.sp, pp, self.arm, self.est.information, self._targets,
             lambda: (self.est.faulty_xy(faulty()), EXCLUDE_PITCHES * self.sp.pitch_m))
 
-        def state(xy: np.ndarray) -> PlannerState:
-            return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.R_es.copy(),
-                                self.est.r_es.copy(), np.asarray(xy, float))
-
         def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float, float] | None:
-            r = self.planner.next_roll(t, state(xy))
+            r = self.planner.next_roll(t, self._planner_state(xy))
             return None if r is None else (r.axis, r.rate, r.period_s)
 
         def goal(t: float, xy: np.ndarray) -> np.ndarray | None:
-            return self.planner.next_goal(t, state(xy))
+            return self.planner.next_goal(t, self._planner_state(xy))
 
         return ActiveEP3(pp.ep3, pp.servo.f_des_n, pp.ep2.speed_m_s,
                          self.planner.roll_slide_speed, pp.ep2.reach_m, roll, goal,

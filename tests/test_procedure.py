@@ -12,9 +12,12 @@ def test_calibration_meets_accuracy_on_seeds(seed):
     res, world = simulate(seed)
     dt, dr = pose_errors(res.frame.T, world.e_T_s)
     assert dt < 0.5e-3 and np.degrees(dr) < 0.3
-    # the paper's online estimators also land near the truth, less precisely
-    assert np.linalg.norm(res.online_r_es - world.e_T_s[:3, 3]) < 0.01
+    # the paper's online estimators also land near the truth, less precisely (EST3 the less
+    # for the contact sliding while the flange rolls: the online rotation's error turns the
+    # slide into a bias of its regressor; the pivot only needs centimetres)
+    assert np.linalg.norm(res.online_r_es - world.e_T_s[:3, 3]) < 0.02
     names = [p["phase"] for p in res.phases]
+    # active exploration: the goto is its first slide, across EP1's
     assert names[:6] == ["teach_in", "settle", "ep1", "goto", "ep3", "ep2"] and names[-1] == "retreat"
     assert res.frame.parent_frame == "lwr_flange"
     # the reported covariance is honest: the error lies within a few of its sigmas
@@ -33,9 +36,10 @@ def test_calibration_on_panda():
 def test_estimators_never_see_the_truth():
     """The procedure's inputs are the drivers' outputs only: no world object reaches them."""
     import tactcal.estimators.pipeline as pipeline
+    import tactcal.exploration as exploration
     import tactcal.procedure as procedure
 
-    for mod in (pipeline, procedure):
+    for mod in (pipeline, procedure, exploration):
         src = open(mod.__file__).read()
         assert "tactcal.sim" not in src and "e_T_s =" not in src
 

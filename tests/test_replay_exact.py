@@ -1,9 +1,11 @@
 """A recording driven again through every replay path gives the live run's result, bit for bit.
 
-The calibration recording holds a teach-in and every primitive (settle, EP1, goto, EP3, EP2,
-retreat); the verify recording a teach-in, a pivot and the tracking square. Each is made by the
-command line and replayed by the command line, so the whole chain (recording set-up, the replay
-drivers' states outside the ticks, the tick loop, the estimators) is under test.
+The calibration recording holds a teach-in and every primitive of the default procedure
+(settle, EP1, goto, EP3 with the motions active exploration chose from the data, EP2, retreat:
+replay must choose them again); the verify recording a teach-in, a pivot and the tracking
+square. Each is made by the command line and replayed by the command line, so the whole chain
+(recording set-up, the replay drivers' states outside the ticks, the tick loop, the
+estimators) is under test.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ def test_the_recording_holds_a_teach_in_and_every_primitive(live):
     session = open_session(d / "live.mcap")
     started = {e.text for e in session.events() if e.kind == "phase_start"}
     assert {"teach_in", "settle", "ep1", "goto", "ep3", "ep2", "retreat"} <= started
+    ep3 = next(e for e in session.events() if e.kind == "phase_end" and e.text == "ep3")
+    assert ep3.data["decisions"], "the recording keeps what was chosen, and why"
 
 
 def test_replay_drivers_reproduce_the_live_frame(live, capsys):

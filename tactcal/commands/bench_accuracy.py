@@ -81,6 +81,11 @@ def phase_times(phases: list[dict]) -> dict[str, float]:
     return out
 
 
+def motions(phases: list[dict]) -> list[dict]:
+    """The motions active exploration chose, in order, with what each was to teach."""
+    return [d for p in phases for d in p.get("decisions", ())]
+
+
 def one_trial(args: tuple[int, str, str, str]) -> dict:
     """One simulated calibration; returns errors and the online estimators' statistics."""
     from tactcal import run
@@ -112,6 +117,7 @@ def one_trial(args: tuple[int, str, str, str]) -> dict:
     if res is None:
         return {**base, "warnings": [], **NO_FRAME}
     base["phase_times_s"] = phase_times(res.phases)
+    base["motions"] = motions(res.phases)
     base["rounds"] = 1 + sum(1 for p in res.phases if p.get("phase") == "round")
     if verdict == "frame" and res.warnings:
         base["verdict"], base["why"] = "warned", res.warnings[0]
@@ -376,6 +382,55 @@ def print_robot_times(rows: list[dict], title: str) -> None:
                   f"{times.max():.1f} s over {len(timed)} runs")
 
 
+def _motion_why(m: dict) -> str:
+    """What a motion was for: its block's worst 1-sigma before and as predicted after."""
+    roll = m["kind"] == "roll"
+    scale, unit = (1000.0, "mm") if roll else (float(np.degrees(1.0)), "deg")
+    what = "translation" if roll else "rotation"
+    return (f"{what} worst {m['std_before'] * scale:.3g} -> {m['std_after'] * scale:.3g} "
+            f"{unit}")
+
+
+def print_motions(rows: list[dict]) -> None:
+    """Per seed the motions active exploration chose and why: the information each was
+    predicted to add (nats: the drop of the block's log shortfall against its target), per
+    second, and the bound that cut a roll's rate."""
+    shown = [r for r in rows if not r["failed"] and r.get("motions")]
+    if not shown:
+        return
+    t = Table(title="motions chosen per seed (active exploration)", box=box.SIMPLE_HEAD,
+              pad_edge=False)
+    for c, j in (("seed", "right"), ("t s", "right"), ("motion", "left"), ("why", "left"),
+                 ("nats", "right"), ("nats/s", "right"), ("bound", "left")):
+        t.add_column(c, justify=j)
+    for r in shown:
+        for i, m in enumerate(r["motions"]):
+            t.add_row(str(r["seed"]) if i == 0 else "", f"{m['t']:.1f}",
+                      f"{m['kind']} {m['what']}", _motion_why(m), f"{m['gain_nats']:.2f}",
+                      f"{m['per_s']:.2f}", m.get("bound", ""))
+    print_table(t)
+    n = [len(r["motions"]) for r in shown]
+    err.print(f"motions chosen: median {np.median(n):.0f} per seed ({sum(n)} over {len(shown)} "
+              "seeds)")
+
+
+def print_floor(rows: list[dict], profile: str, procedure: str) -> None:
+    """The least robot time the targets allow under the physical bounds, and how far the
+    median is above it."""
+    from tactcal import run
+    from tactcal.time_floor import time_floor
+
+    setup = run.load_setup(profile, "myrmex16", procedure)
+    floor = time_floor(setup.robot_profile, setup.sensor_profile, setup.procedure)
+    timed = [r for r in rows if not r["failed"] and "phase_times_s" in r]
+    err.print(floor.describe())
+    if timed:
+        med = float(np.median([r["robot_time_s"] for r in timed]))
+        teach = float(np.median([r["phase_times_s"]["teach_in"] for r in timed]))
+        err.print(f"median robot time {med:.1f} s = the floor {floor.total_s:.1f} s + the "
+                  f"person's teach-in {teach:.1f} s + {med - floor.total_s - teach:.1f} s above")
+
+
 def run_trials(trials: int, noise: str, profile: str, jobs: int,
                procedure: str = "default") -> list[dict]:
     """One trial per seed 0..trials-1, in seed order, with their progress on stderr."""
@@ -424,6 +479,8 @@ def bench_accuracy(
         harsh = run_trials(trials, sim_noise, profile, jobs, procedure)
         print_harsh(harsh, sim_noise)
         print_robot_times(harsh, f"{sim_noise} world")
+        print_motions(harsh)
+        print_floor(harsh, profile, procedure)
         passed = harsh_passed(harsh)
         err.print("harsh goals (coverage >= 95 %, every slip >= 0.2 mm warned or refused, "
                   f"frames written without a warning within the goal): "
@@ -436,6 +493,8 @@ def bench_accuracy(
     real = run_trials(trials, "realistic", profile, jobs, procedure)
     passed = realistic_table(real, trials)
     print_robot_times(real, f"realistic noise, procedure '{procedure}'")
+    print_motions(real)
+    print_floor(real, profile, procedure)
     # Table I's statistics are of the paper's online estimators over the paper's sequence
     # (the stable stage of the last EP2, of EP3): compared on that sequence, not on one that
     # ends EP2 and EP3 as soon as the batch has what it needs
