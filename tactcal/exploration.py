@@ -138,7 +138,7 @@ class PlannerState:
 
     q: np.ndarray  # measured joints
     g_T_e: np.ndarray  # flange pose
-    R_es: np.ndarray  # online estimate
+    e_R_s: np.ndarray  # online estimate
     r_es: np.ndarray
     contact_xy: np.ndarray  # sensor frame (m)
 
@@ -245,7 +245,7 @@ class ExplorationPlanner:
                     across):
                 continue
             ts, c, dur = self._path(c0, goal)
-            extra = sample_terms(np.repeat(R_e, len(ts), axis=0), c, s.R_es, self._weights(ts, c))
+            extra = sample_terms(np.repeat(R_e, len(ts), axis=0), c, s.e_R_s, self._weights(ts, c))
             after = InformationMonitor.predicted(base, extra)
             gain = d0 - deficit(after, ROT, self.targets[1])
             if best is None or gain / dur > best[0]:
@@ -266,12 +266,12 @@ class ExplorationPlanner:
         pp, rp = self.procedure, self.robot
         R_e = s.g_T_e[:3, :3]
         c = np.array([s.contact_xy[0], s.contact_xy[1], -self.depth])
-        d = R_e @ (s.r_es + s.R_es @ c)  # flange to contact, world axes
+        d = R_e @ (s.r_es + s.e_R_s @ c)  # flange to contact, world axes
         w = R_e @ axis
         twist = np.concatenate([-np.cross(w, d), w])  # per rad/s, pivoting about the contact
         _, J = self.arm.fk_jacobian(s.q)
         dq = dls_velocity(J, s.q, twist)  # joint speed per rad/s of roll
-        slide = np.concatenate([R_e @ s.R_es[:, :2] @ np.array([self.roll_slide_speed, 0.0]),
+        slide = np.concatenate([R_e @ s.e_R_s[:, :2] @ np.array([self.roll_slide_speed, 0.0]),
                                 np.zeros(3)])
         dq_slide = np.abs(dls_velocity(J, s.q, slide))  # a slide in any direction, about
         bounds = {"ep3.amplitude_rad_s": pp.ep3.amplitude_rad_s,
@@ -313,7 +313,7 @@ class ExplorationPlanner:
         c = np.tile([s.contact_xy[0], s.contact_xy[1], -self.depth], (len(ts), 1))
         share = min(1.0, max(PLAN_DT_S / self.monitor.correlation_s,
                              self.roll_slide_speed * PLAN_DT_S / self.monitor.correlation_m))
-        return sample_terms(R_e, c, s.R_es, np.full(len(ts), share / self.sigma**2))
+        return sample_terms(R_e, c, s.e_R_s, np.full(len(ts), share / self.sigma**2))
 
     def next_roll(self, t: float, s: PlannerState) -> Roll | None:
         """The roll of the next cycle (None: the translation is pinned): the axis, the peak

@@ -283,13 +283,13 @@ class TickLoop:
                 break
             q = None
             if self._mode is ControlMode.POSITION:
-                R_es, r_es = self._tool()
-                tw = self.servo.twist(self._g_T_e, R_es, r_es, contact, goal)
+                e_R_s, r_es = self._tool()
+                tw = self.servo.twist(self._g_T_e, e_R_s, r_es, contact, goal)
                 if not np.all(np.isfinite(tw)):  # before the servo keeps it as its command
-                    raise SafetyStop(self._not_finite(R_es, r_es))
+                    raise SafetyStop(self._not_finite(e_R_s, r_es))
                 q = self.servo.step(J, tw, self.robot.cycle_s)
                 if not np.all(np.isfinite(q)):
-                    raise SafetyStop(self._not_finite(R_es, r_es))
+                    raise SafetyStop(self._not_finite(e_R_s, r_es))
                 self._moving_s += self.robot.cycle_s
             elif prim.gravity:
                 self._moving_s += self.robot.cycle_s
@@ -317,9 +317,9 @@ class TickLoop:
                 "the arm was held; check the sensor's cable and run `tactcal doctor --sensor "
                 "URL`, then start again")
 
-    def _not_finite(self, R_es: np.ndarray, r_es: np.ndarray) -> str:
+    def _not_finite(self, e_R_s: np.ndarray, r_es: np.ndarray) -> str:
         """Why the servo computed a joint command that is no number, and what to do."""
-        if not (np.all(np.isfinite(R_es)) and np.all(np.isfinite(r_es))):
+        if not (np.all(np.isfinite(e_R_s)) and np.all(np.isfinite(r_es))):
             return ("the online estimate of the tool diverged (not finite), so no joint command "
                     f"could be computed; lower the gains under estimators: in procedure profile "
                     f"'{self.pp.name}', then run again")

@@ -54,7 +54,7 @@ PHASE_TEXT = {
 @dataclass
 class CalibrationResult:
     frame: ToolFrame
-    online_R_es: np.ndarray
+    online_e_R_s: np.ndarray
     online_r_es: np.ndarray
     batch: BatchResult
     phases: list[dict]
@@ -82,16 +82,16 @@ class Calibration(TickLoop):
     # ------------------------------------------------------------------ the loop's hook
 
     def _summary(self, prim: Primitive, observed: dict) -> dict:
-        if self.est.R_es is not None:  # the estimate so far, for a 3D view of the recording
+        if self.est.e_R_s is not None:  # the estimate so far, for a 3D view of the recording
             T_est = np.eye(4)
-            T_est[:3, :3], T_est[:3, 3] = self.est.R_es, self.est.r_es
+            T_est[:3, :3], T_est[:3, 3] = self.est.e_R_s, self.est.r_es
             self.rec.event(self._t_last, "estimate", observed.get("phase", ""), {"e_T_s": T_est})
         if isinstance(prim, ActiveEP3):  # what was chosen, and why
             observed["decisions"] = [d.as_dict() for d in self.planner.decisions]
         return observed
 
     def _tool(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.est.R_es, self.est.r_es
+        return self.est.e_R_s, self.est.r_es
 
     # ------------------------------------------------------------------ the run
 
@@ -170,11 +170,11 @@ class Calibration(TickLoop):
         self._set_mode(ControlMode.MONITOR)
 
     def _round(self, *primitives: Primitive) -> None:
-        before = self.est.R_es.copy()
+        before = self.est.e_R_s.copy()
         for prim in primitives:
             self._run(prim)
         self.phases.append({"phase": "round",
-                            "rotation_change_rad": rotation_angle(before, self.est.R_es)})
+                            "rotation_change_rad": rotation_angle(before, self.est.e_R_s)})
 
     def _rounds_until_the_rotation_settles(self) -> None:
         """The paper: goto, EP1 (its online angle with the new normal) and EP2 again, until the
@@ -215,7 +215,7 @@ class Calibration(TickLoop):
     def _planner_state(self, xy: np.ndarray) -> PlannerState:
         """What the planner decides from: the measured joints, the flange pose, the online
         estimate, the contact now."""
-        return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.R_es.copy(),
+        return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.e_R_s.copy(),
                             self.est.r_es.copy(), np.asarray(xy, float))
 
     def _active_ep3(self) -> ActiveEP3:
@@ -269,11 +269,11 @@ class Calibration(TickLoop):
         warnings = self.warnings + batch.warnings
         for w in batch.warnings:
             self.out.warn(w)
-        frame = tool_frame(batch, self.est.R_es, self.est.r_es, self.rp.flange_link, warnings,
+        frame = tool_frame(batch, self.est.e_R_s, self.est.r_es, self.rp.flange_link, warnings,
                            {"tactcal_version": __version__, "robot_profile": self.rp.name,
                             "sensor_profile": self.sp.name, "procedure_profile": self.pp.name,
                             "session_complete": True})  # run() got here: it ended normally
-        return CalibrationResult(frame=frame, online_R_es=self.est.R_es.copy(),
+        return CalibrationResult(frame=frame, online_e_R_s=self.est.e_R_s.copy(),
                                  online_r_es=self.est.r_es.copy(), batch=batch, phases=self.phases,
                                  robot_time_s=self._moving_s, ticks=self.ticks, warnings=warnings,
                                  estimator=self.est)

@@ -96,7 +96,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
             check_frame(batch, pp.quality, end.finished)
         except RefusedFrame as exc:
             raise RefusedFrame(f"{path}: {exc}") from None
-    frame = tool_frame(batch, est.R_es, est.r_es, rp.flange_link, list(batch.warnings),
+    frame = tool_frame(batch, est.e_R_s, est.r_es, rp.flange_link, list(batch.warnings),
                        {"tactcal_version": __version__, "replay": str(path),
                         "session_complete": end.normal, "recording_complete": session.complete,
                         "robot_profile": rp.name, "sensor_profile": sp.name,

@@ -240,10 +240,10 @@ def _calibration_md(result, truth: np.ndarray | None) -> str:
               + (" error (mm, deg) |" if truth is not None else ""),
               "|---|---:|---|---|" + ("---:|" if truth is not None else "")]
     for s in est.snapshots:
-        row = f"| {s.phase} | {s.t:.2f} | " + _fmt_pose(s.R_es, s.r_es) + " |"
+        row = f"| {s.phase} | {s.t:.2f} | " + _fmt_pose(s.e_R_s, s.r_es) + " |"
         if truth is not None:
             row += (f" {np.linalg.norm(s.r_es - truth[:3, 3]) * 1000:.2f}, "
-                    f"{np.degrees(rotation_angle(s.R_es, truth[:3, :3])):.3f} |")
+                    f"{np.degrees(rotation_angle(s.e_R_s, truth[:3, :3])):.3f} |")
         lines.append(row)
     row = f"| **refined (batch)** | | {_fmt_pose(T[:3, :3], T[:3, 3])} |"
     if truth is not None:

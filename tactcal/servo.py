@@ -60,10 +60,10 @@ class TactileServo:
         if self.q_rest is None:
             self.q_rest = self.q_cmd.copy()
 
-    def twist(self, g_T_e: np.ndarray, R_es: np.ndarray, r_es: np.ndarray, contact: Contact,
+    def twist(self, g_T_e: np.ndarray, e_R_s: np.ndarray, r_es: np.ndarray, contact: Contact,
               goal: ServoGoal) -> np.ndarray:
         R_e, p_e = g_T_e[:3, :3], g_T_e[:3, 3]
-        R_gs = R_e @ R_es
+        R_gs = R_e @ e_R_s
         v = np.zeros(3)
         if goal.force:
             f = contact.force_n if contact.found else 0.0
@@ -77,7 +77,7 @@ class TactileServo:
             # the tip sits compliance * f deep in the foam, under the pad's surface
             c = (np.array([contact.x, contact.y, -self.compliance * contact.force_n])
                  if contact.found else np.zeros(3))
-            x_c = p_e + R_e @ (r_es + R_es @ c)
+            x_c = p_e + R_e @ (r_es + e_R_s @ c)
             d = x_c - p_e
             v -= (w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2], w[0] * d[1] - w[1] * d[0])
         # one scale for the whole twist: its direction is kept, and with it the pivot (a

@@ -343,12 +343,12 @@ def load(path: str | Path) -> ToolFrame:
     return from_dict(data, str(path))
 
 
-def tool_frame(batch: BatchResult, online_R_es: np.ndarray, online_r_es: np.ndarray, parent: str,
+def tool_frame(batch: BatchResult, online_e_R_s: np.ndarray, online_r_es: np.ndarray, parent: str,
                warnings: list[str], provenance: dict) -> ToolFrame:
     """The refined frame of a batch solve with its quality figures, beside the online estimate
     that steered the run (live runs and offline re-estimation alike)."""
-    T = make_T(batch.R_es, batch.r_es)
-    online_T = make_T(online_R_es, online_r_es)
+    T = make_T(batch.e_R_s, batch.r_es)
+    online_T = make_T(online_e_R_s, online_r_es)
     quality = {
         "batch_rms_residual_m": batch.rms_m,
         "batch_samples": batch.n_samples,

@@ -100,10 +100,10 @@ class FollowEdge(Primitive):
 
     name = Phase.FOLLOW
 
-    def __init__(self, p: EdgeParams, R_es: np.ndarray, r_es: np.ndarray,
+    def __init__(self, p: EdgeParams, e_R_s: np.ndarray, r_es: np.ndarray,
                  line: Callable[[], LineContact], traced_m: Callable[[], float],
                  pose: Callable[[], np.ndarray]) -> None:
-        self.p, self.R_es, self.r_es = p, R_es, r_es
+        self.p, self.e_R_s, self.r_es = p, e_R_s, r_es
         self._line, self._traced, self._pose = line, traced_m, pose
         self.max_s = 1.5 * p.length_m / p.speed_m_s + 5.0
         self._axis = np.array([1.0, 0.0]) if p.pad_axis == "x" else np.array([0.0, 1.0])
@@ -153,7 +153,7 @@ class FollowEdge(Primitive):
         v_s = speed * ahead + self.p.k_offset * line.offset * line.normal
         rate = float(np.clip(self.p.k_angle * err, -self.p.max_turn_rate_rad_s,
                              self.p.max_turn_rate_rad_s))
-        w_e = self.R_es[:, 2] * rate
+        w_e = self.e_R_s[:, 2] * rate
         return ServoGoal(v_s=v_s, w_e=w_e, pivot=True)
 
     def progress(self, k: Tick) -> float:
@@ -242,7 +242,7 @@ class EdgeTracking(TickLoop):
         check_translation(frame.translation)
         self.frame = frame
         self.observer.take_sensor_delay(frame.sensor_delay_s)  # the cell's, as calibrated
-        self.R_es, self.r_es = frame.rotation, frame.translation
+        self.e_R_s, self.r_es = frame.rotation, frame.translation
         self.p = procedure.edge
         # the servo's force gain for a line contact (stiffer than the tip's point)
         self.servo.p = procedure.servo.model_copy(update={"k_stiff_m_s_n": self.p.k_stiff_m_s_n})
@@ -273,7 +273,7 @@ class EdgeTracking(TickLoop):
         if raw.found and self._phase == "follow" and min(raw.lead, raw.tail) >= TRACE_SUPPORT_M:
             t, g_T_e = self._obs  # the flange pose at the frame's sample time
             foot = raw.foot
-            x = g_T_e[:3, 3] + g_T_e[:3, :3] @ (self.r_es + self.R_es[:, :2] @ foot)
+            x = g_T_e[:3, 3] + g_T_e[:3, :3] @ (self.r_es + self.e_R_s[:, :2] @ foot)
             self.trace.add(t, x, foot, raw)
         return state, frame, contact, J
 
@@ -286,7 +286,7 @@ class EdgeTracking(TickLoop):
         return out
 
     def _tool(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.R_es, self.r_es
+        return self.e_R_s, self.r_es
 
     # ------------------------------------------------------------------ the run
 
@@ -310,7 +310,7 @@ class EdgeTracking(TickLoop):
         self._set_mode(ControlMode.POSITION)
         self._run(Approach(self.p.approach_max_m, self.p.approach_speed_m_s, lambda: self.line))
         self._run(Hold(pp.servo.settle_s))
-        self._follow = FollowEdge(self.p, self.R_es, self.r_es, lambda: self.line,
+        self._follow = FollowEdge(self.p, self.e_R_s, self.r_es, lambda: self.line,
                                   lambda: self.trace.length_m, lambda: self._g_T_e)
         self._run(self._follow)
         self._run(Retreat())

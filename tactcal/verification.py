@@ -96,12 +96,12 @@ class _Median:
         return np.median(np.asarray(self.buf), axis=0)
 
 
-def _goal(v: np.ndarray, w: np.ndarray, g_T_e: np.ndarray, R_es: np.ndarray) -> ServoGoal:
+def _goal(v: np.ndarray, w: np.ndarray, g_T_e: np.ndarray, e_R_s: np.ndarray) -> ServoGoal:
     """A world twist (v at the flange, w) as a servo goal in the calibrated frame, force on.
 
     The servo adds the force term along the calibrated normal to ``v``.
     """
-    R_gs = g_T_e[:3, :3] @ R_es
+    R_gs = g_T_e[:3, :3] @ e_R_s
     return ServoGoal(v_s=R_gs[:, :2].T @ v, v_n=float(R_gs[:, 2] @ v), w_e=g_T_e[:3, :3].T @ w)
 
 
@@ -125,10 +125,10 @@ class PivotTest(Primitive):
 
     name = Phase.PIVOT
 
-    def __init__(self, axes: list[str], R_es: np.ndarray, r_tip: np.ndarray, p: VerifyParams,
+    def __init__(self, axes: list[str], e_R_s: np.ndarray, r_tip: np.ndarray, p: VerifyParams,
                  max_speed_m_s: float, max_rate_rad_s: float, k_pose: float = 15.0) -> None:
         self.names = list(axes)
-        self.R_es, self.r_tip = R_es, r_tip
+        self.e_R_s, self.r_tip = e_R_s, r_tip
         self.axes_s = [axis_vector(a) for a in axes]
         self.k = k_pose
         self.angle = p.pivot_angle_rad
@@ -168,10 +168,10 @@ class PivotTest(Primitive):
             if c is None or tau < self.hold:
                 return ServoGoal()
             self._ref = c
-            self._r_c = self.r_tip + self.R_es[:, :2] @ c
+            self._r_c = self.r_tip + self.e_R_s[:, :2] @ c
             self._x0 = p_e + R_e @ self._r_c
             self._R0 = R_e.copy()
-            self._axes_g = [R_e @ self.R_es @ a for a in self.axes_s]
+            self._axes_g = [R_e @ self.e_R_s @ a for a in self.axes_s]
         if c is not None:
             self.drift[i] = max(self.drift[i], float(np.linalg.norm(c - self._ref)))
         theta, rate = self._angle(tau - self.hold)
@@ -179,9 +179,9 @@ class PivotTest(Primitive):
         R_des = exp_so3(theta * a) @ self._R0
         w = rate * a + self.k * log_so3(R_des @ R_e.T)
         lever = R_e @ self._r_c
-        n = R_e @ self.R_es[:, 2]
+        n = R_e @ self.e_R_s[:, 2]
         v = -np.cross(w, lever) - self.k * _tangential(n, p_e + lever - self._x0)
-        return _goal(v, w, g, self.R_es)
+        return _goal(v, w, g, self.e_R_s)
 
     def progress(self, k: Tick) -> float:
         return min(1.0, k.t / (self.per_axis * len(self.axes_s)))
@@ -208,10 +208,10 @@ class TrackingTest(Primitive):
 
     name = Phase.TRACK
 
-    def __init__(self, goals_m: list[np.ndarray], R_es: np.ndarray, p: VerifyParams,
+    def __init__(self, goals_m: list[np.ndarray], e_R_s: np.ndarray, p: VerifyParams,
                  k_pose: float = 15.0) -> None:
         self.goals = [np.asarray(g, float) for g in goals_m]
-        self.R_es = R_es
+        self.e_R_s = e_R_s
         self.k = k_pose
         self.speed = p.tracking_speed_m_s
         self.hold = p.hold_s
@@ -232,11 +232,11 @@ class TrackingTest(Primitive):
 
     def _servo(self, g: np.ndarray, s: float, s_dot: float) -> ServoGoal:
         R_e, p_e = g[:3, :3], g[:3, 3]
-        n = R_e @ self.R_es[:, 2]
+        n = R_e @ self.e_R_s[:, 2]
         p_des = self._p0 + self._D * s
         v = self._D * s_dot - self.k * _tangential(n, p_e - p_des)
         w = self.k * log_so3(self._R0 @ R_e.T)
-        return _goal(v, w, g, self.R_es)
+        return _goal(v, w, g, self.e_R_s)
 
     def step(self, k: Tick) -> ServoGoal | None:
         c = self._filt.push(k.contact)
@@ -268,7 +268,7 @@ class TrackingTest(Primitive):
         self._start = c
         d = self.goals[self.i] - c
         self._len = float(np.linalg.norm(d))
-        self._D = -(self._R0 @ self.R_es[:, :2]) @ d
+        self._D = -(self._R0 @ self.e_R_s[:, :2]) @ d
         self._T = max(self._len / self.speed, 0.2)
         self._moving = True
         self._t0 = k.t
@@ -404,7 +404,7 @@ class _Samples:
                 "ok": self.ok[:n], "phase": self.phase[:n]}
 
 
-def chain_error(samples: dict, R_es: np.ndarray, r_es: np.ndarray, phases: tuple[str, ...],
+def chain_error(samples: dict, e_R_s: np.ndarray, r_es: np.ndarray, phases: tuple[str, ...],
                 filter_samples: int) -> dict:
     """How far the calibrated chain's contact point wanders in the world (it must not)."""
     use = samples["ok"] & np.isin(samples["phase"], phases)
@@ -412,7 +412,7 @@ def chain_error(samples: dict, R_es: np.ndarray, r_es: np.ndarray, phases: tuple
         return {"max_mm": float("nan"), "rms_mm": float("nan"), "samples": int(use.sum()),
                 "tip_world_m": None}
     x = samples["p_e"][use] + np.einsum("nij,nj->ni", samples["R_e"][use],
-                                        r_es + samples["c"][use] @ R_es.T)
+                                        r_es + samples["c"][use] @ e_R_s.T)
     if filter_samples > 1:  # centroid and encoder noise, not motion (the median keeps steps sharp)
         x = median_filter(x, size=(filter_samples, 1), mode="nearest")
     tip = np.median(x, axis=0)
@@ -436,11 +436,11 @@ class Verification(TickLoop):
         check_translation(frame.translation)  # a frame built in Python skipped load()
         self.frame = frame
         self.observer.take_sensor_delay(frame.sensor_delay_s)  # the cell's, as calibrated
-        self.R_es = frame.rotation
+        self.e_R_s = frame.rotation
         self.r_es = frame.translation
         # the contact point the pivots turn about is the tip, which sits in the foam
         depth = sensor_profile.compliance_m_per_n * procedure.servo.f_des_n
-        self._r_pivot = self.r_es - depth * self.R_es[:, 2]
+        self._r_pivot = self.r_es - depth * self.e_R_s[:, 2]
         self.pivot: dict = {}
         self.tracking: dict = {}
 
@@ -452,7 +452,7 @@ class Verification(TickLoop):
         return observed
 
     def _tool(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.R_es, self._r_pivot
+        return self.e_R_s, self._r_pivot
 
     # ------------------------------------------------------------------ the run
 
@@ -475,18 +475,18 @@ class Verification(TickLoop):
         self._set_mode(ControlMode.POSITION)
         self._run(Hold(pp.servo.settle_s))
         self._goto(np.zeros(2))
-        self.pivot = self._run(PivotTest(v.pivot_axes, self.R_es, self._r_pivot, v,
+        self.pivot = self._run(PivotTest(v.pivot_axes, self.e_R_s, self._r_pivot, v,
                                          self.rp.max_linear_speed_m_s,
                                          self.rp.max_angular_speed_rad_s))
         goals = [taxel_to_metres(self.sp, col, row) for col, row in pp.ep2.corners_taxel]
-        self.tracking = self._run(TrackingTest(goals, self.R_es, v))
+        self.tracking = self._run(TrackingTest(goals, self.e_R_s, v))
         self._run(Retreat())
         self._set_mode(ControlMode.MONITOR)
 
     def _result(self) -> VerificationResult:
         v = self.pp.verify
         samples = self.log.arrays()
-        chain = chain_error(samples, self.R_es, self.r_es, (Phase.PIVOT.value, Phase.TRACK.value),
+        chain = chain_error(samples, self.e_R_s, self.r_es, (Phase.PIVOT.value, Phase.TRACK.value),
                             v.filter_samples)
         checks = [
             MeasuredError("pivot drift", self.pivot["max_drift_mm"], v.max_pivot_drift_mm, "mm",

@@ -31,16 +31,16 @@ def test_a_prediction_is_what_adding_the_same_samples_gives():
     rng = np.random.default_rng(3)
     R_e = np.array([exp_so3(rng.normal(0.0, 0.1, 3)) for _ in range(40)])
     c = np.column_stack([rng.uniform(-0.02, 0.02, (40, 2)), np.full(40, -3e-4)])
-    R_es = exp_so3(np.array([0.2, -0.1, 0.4]))
+    e_R_s = exp_so3(np.array([0.2, -0.1, 0.4]))
     w = np.array([mon.weight(SIGMA, 0.1, 0.002)] * 40)
-    predicted = InformationMonitor.predicted(mon.sums(), sample_terms(R_e, c, R_es, w))
-    # the monitor linearises every sample at the estimate it is given: re-add all at R_es
+    predicted = InformationMonitor.predicted(mon.sums(), sample_terms(R_e, c, e_R_s, w))
+    # the monitor linearises every sample at the estimate it is given: re-add all at e_R_s
     again = InformationMonitor(0.5, 0.005)
     for k in range(mon.samples):  # the samples so far, as they were summed
         again._A[k], again._b[k], again._w[k] = mon._A[k], mon._b[k], mon._w[k]
     again.samples = mon.samples
     for Re, ci in zip(R_e, c, strict=True):
-        again.add(Re, ci, R_es, SIGMA, spacing_s=0.1, spacing_m=0.002)
+        again.add(Re, ci, e_R_s, SIGMA, spacing_s=0.1, spacing_m=0.002)
     assert np.allclose(predicted, again.information(), rtol=1e-9,
                        atol=1e-9 * np.abs(predicted).max())
 
@@ -58,8 +58,8 @@ def _state(planner: ExplorationPlanner, q=None, xy=(0.0, 0.0)) -> PlannerState:
     rp = planner.robot
     q = np.asarray(rp.home_q if q is None else q, float)
     g_T_e = planner.arm.fk(q).copy()
-    R_es = exp_so3(np.array([np.pi, 0.0, 0.0]))  # the pad facing back along the flange's z
-    return PlannerState(q, g_T_e, R_es, np.array([0.0, 0.03, 0.15]), np.asarray(xy, float))
+    e_R_s = exp_so3(np.array([np.pi, 0.0, 0.0]))  # the pad facing back along the flange's z
+    return PlannerState(q, g_T_e, e_R_s, np.array([0.0, 0.03, 0.15]), np.asarray(xy, float))
 
 
 def test_the_weakest_translation_direction_gets_the_roll_across_it():
@@ -95,7 +95,7 @@ def test_every_roll_chosen_keeps_inside_the_bounds(pose):
                 assert r <= planner.procedure.ep3.amplitude_rad_s + 1e-12
                 assert r <= rp.max_angular_speed_rad_s + 1e-12
                 R_e = s.g_T_e[:3, :3]
-                d = R_e @ (s.r_es + s.R_es @ np.array([0.0, 0.0, -planner.depth]))
+                d = R_e @ (s.r_es + s.e_R_s @ np.array([0.0, 0.0, -planner.depth]))
                 w = R_e @ axis * rate
                 twist = np.concatenate([-np.cross(w, d), w])
                 assert np.linalg.norm(twist[:3]) + planner.roll_slide_speed \

@@ -31,9 +31,9 @@ def test_a_capture_solved_on_its_own_gives_the_runs_frame():
     assert isinstance(data, ContactSamples) and len(data) >= result.batch.n_samples
     rp, sp, pp = load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")
     # the same capture, solved again from the online estimate without the estimator
-    again = BatchSolve(sp, pp.estimators, est.R_es, est.r_es)(
+    again = BatchSolve(sp, pp.estimators, est.e_R_s, est.r_es)(
         data, KinematicUncertainty(ArmModel(rp), rp.kinematic_accuracy), pp.object, pp.quality,
         t0=float(est.arrays()["t"][0]))
-    assert np.array_equal(again.R_es, result.batch.R_es)
+    assert np.array_equal(again.e_R_s, result.batch.e_R_s)
     assert np.array_equal(again.r_es, result.batch.r_es)
     assert np.array_equal(again.covariance, result.batch.covariance)

@@ -16,15 +16,15 @@ def _slides(mirror: bool):
     """A flange sliding the pad along x, then along y (no rotation), over a fixed tip."""
     t = np.arange(0.0, 4.0, 0.004)
     v = np.where((t < 2.0)[:, None], [0.02, 0.0, 0.0], [0.0, 0.02, 0.0])
-    R_es = exp_so3([0.2, -0.1, 0.7])
+    e_R_s = exp_so3([0.2, -0.1, 0.7])
     p_e = np.cumsum(v * 0.004, axis=0)
     R_e = np.repeat(np.eye(3)[None], len(t), axis=0)
     r_es = np.array([0.0, 0.0, 0.1])
-    tip = r_es + R_es @ [0.0, 0.0, 0.0]
-    c = np.einsum("ji,nj->ni", R_es, tip - p_e - r_es)  # the tip in the sensor frame
+    tip = r_es + e_R_s @ [0.0, 0.0, 0.0]
+    c = np.einsum("ji,nj->ni", e_R_s, tip - p_e - r_es)  # the tip in the sensor frame
     if mirror:
         c[:, 1] = -c[:, 1]
-    return t, p_e, R_e, c, np.ones(len(t), bool), R_es, r_es
+    return t, p_e, R_e, c, np.ones(len(t), bool), e_R_s, r_es
 
 
 def test_a_right_map_is_a_rotation_and_a_mirrored_one_a_reflection():
@@ -35,9 +35,9 @@ def test_a_right_map_is_a_rotation_and_a_mirrored_one_a_reflection():
 
 
 def test_one_direction_alone_cannot_tell():
-    t, p_e, R_e, c, ok, R_es, r_es = _slides(True)
+    t, p_e, R_e, c, ok, e_R_s, r_es = _slides(True)
     ok[len(t) // 2:] = False
-    assert not handedness(t, p_e, R_e, c, ok, R_es, r_es).judged
+    assert not handedness(t, p_e, R_e, c, ok, e_R_s, r_es).judged
 
 
 def test_a_mirrored_map_is_named_not_the_object():
@@ -54,14 +54,14 @@ def _pressing(lag_s: float, seed: int = 0):
     the depth the sensor shows ``lag_s`` after the travel (0.01 mm of noise)."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, 4.0, 0.004)
-    R_es = exp_so3([0.2, -0.1, 0.7])
-    n = R_es[:, 2]
+    e_R_s = exp_so3([0.2, -0.1, 0.7])
+    n = e_R_s[:, 2]
     travel = 3e-4 + 5e-5 * np.sin(2 * np.pi * 3.0 * t) + 3e-5 * np.sin(2 * np.pi * 9.0 * t + 1)
-    p_e = travel[:, None] * n + 1e-3 * t[:, None] * R_es[:, 0]  # and a slow slide
+    p_e = travel[:, None] * n + 1e-3 * t[:, None] * e_R_s[:, 0]  # and a slow slide
     R_e = np.repeat(np.eye(3)[None], len(t), axis=0)
     c = np.zeros((len(t), 3))
     c[:, 2] = -(np.interp(t - lag_s, t, travel) + rng.normal(0, 1e-5, len(t)))
-    return t, p_e, R_e, c, np.ones(len(t), bool), R_es, np.zeros(3)
+    return t, p_e, R_e, c, np.ones(len(t), bool), e_R_s, np.zeros(3)
 
 
 @pytest.mark.parametrize("lag_s", [0.0, 0.012, 0.025])
@@ -72,9 +72,9 @@ def test_the_force_readings_lag_is_found_from_the_travel_along_the_normal(lag_s)
 
 
 def test_a_depth_that_does_not_follow_the_travel_shows_no_lag():
-    t, p_e, R_e, c, ok, R_es, r_es = _pressing(0.0)
+    t, p_e, R_e, c, ok, e_R_s, r_es = _pressing(0.0)
     c[:, 2] = -np.random.default_rng(1).normal(3e-4, 1e-5, len(t))  # noise alone
-    assert not normal_lag(t, p_e, R_e, c, ok, R_es, r_es).plain()
+    assert not normal_lag(t, p_e, R_e, c, ok, e_R_s, r_es).plain()
 
 
 def test_an_over_force_from_a_lagging_sensor_names_the_lag():

@@ -65,7 +65,7 @@ def test_normal_estimator_converges_to_plane_normal():
 def test_translation_estimator_sign_and_convergence():
     """Synthetic EP3: rolls about x, y, z with the exact regressor; r must converge."""
     r_true = np.array([0.05, -0.12, 0.2])
-    R_es = exp_so3([0.3, -0.2, 1.0])
+    e_R_s = exp_so3([0.3, -0.2, 1.0])
     est = TranslationEstimator(np.zeros(3), gamma=1.5, beta=0.9)
     rng = np.random.default_rng(3)
     for k in range(600):
@@ -74,8 +74,8 @@ def test_translation_estimator_sign_and_convergence():
         c = rng.uniform(-0.01, 0.01, 3) * [1, 1, 0]
         v_e = rng.normal(0, 0.01, 3)
         # the constraint: 0 = v_e + w x (r + R c) + R c_dot  ->  c_dot
-        c_dot = -R_es.T @ (v_e + np.cross(w, r_true + R_es @ c))
-        y = regressor_target(R_es, c, c_dot, v_e, w)
+        c_dot = -e_R_s.T @ (v_e + np.cross(w, r_true + e_R_s @ c))
+        y = regressor_target(e_R_s, c, c_dot, v_e, w)
         assert np.allclose(skew(w) @ r_true, y)
         est.update(w, y)
     assert np.linalg.norm(est.r - r_true) < 1e-4
@@ -94,13 +94,13 @@ def test_translation_with_printed_eq14_sign_diverges():
     assert np.linalg.norm(r - r_true) > 0.1
 
 
-def synthetic_contacts(R_es, r_es, tip, n=600, seed=0, noise=0.0):
+def synthetic_contacts(e_R_s, r_es, tip, n=600, seed=0, noise=0.0):
     rng = np.random.default_rng(seed)
     p_e, R_e, c = [], [], []
     for _ in range(n):
         Re = exp_so3(rng.normal(0, 0.1, 3)) @ exp_so3([2.0, 0.3, -0.4])
         cc = np.array([*rng.uniform(-0.03, 0.03, 2), -0.0003])
-        pe = tip - Re @ (r_es + R_es @ cc)
+        pe = tip - Re @ (r_es + e_R_s @ cc)
         p_e.append(pe)
         R_e.append(Re)
         c.append(cc + np.append(rng.normal(0, noise, 2), 0.0))
@@ -112,7 +112,7 @@ def test_batch_recovers_exact_transform():
     p_e, R_e, c = synthetic_contacts(R_true, r_true, tip)
     res = refine(exp_so3([0.05, 0.0, -0.04]) @ R_true, r_true + [0.01, -0.02, 0.015], p_e, R_e, c)
     assert np.linalg.norm(res.r_es - r_true) < 1e-9
-    assert rotation_angle(res.R_es, R_true) < 1e-9
+    assert rotation_angle(res.e_R_s, R_true) < 1e-9
     assert np.linalg.norm(res.tip_world - tip) < 1e-9
     assert res.rms_m < 1e-9
 

@@ -31,7 +31,7 @@ R_TRUE_ES = np.array([0.1, 0.05, 0.18])
 TIP = np.array([0.6, 0.1, 0.3])
 
 
-def sphere_contacts(R_es, r_es, tip, radius=0.0, n=900, seed=0, noise=0.0, slip_at=None,
+def sphere_contacts(e_R_s, r_es, tip, radius=0.0, n=900, seed=0, noise=0.0, slip_at=None,
                     slip=None):
     """A calibration-like run in time order: a slide, rolls on one spot, then slides again.
 
@@ -53,7 +53,7 @@ def sphere_contacts(R_es, r_es, tip, radius=0.0, n=900, seed=0, noise=0.0, slip_
             Re = exp_so3(rng.normal(0, 0.002, 3)) @ R0
             cc = np.array([*rng.uniform(-0.03, 0.03, 2), -0.0003])
             phase = "ep1" if i < third else "ep2"
-        T = make_T(R_es, r_es)
+        T = make_T(e_R_s, r_es)
         if slip_at is not None and i >= slip_at:
             T = T @ slip
         R, r = T[:3, :3], T[:3, 3]
@@ -78,7 +78,7 @@ def test_batch_with_the_sphere_recovers_the_frame():
     assert np.linalg.norm(off) == pytest.approx(0.0004, rel=1e-3)
     assert abs(off @ R_TRUE[:, 2]) == pytest.approx(0.0004, rel=1e-3)
     assert np.linalg.norm(sphere.r_es - R_TRUE_ES) < 1e-9
-    assert rotation_angle(sphere.R_es, R_TRUE) < 1e-9
+    assert rotation_angle(sphere.e_R_s, R_TRUE) < 1e-9
 
 
 def test_tip_radius_uncertainty_enters_the_covariance_along_the_normal():
@@ -140,7 +140,7 @@ def test_kinematic_consider_covariance_predicts_the_error_of_an_inaccurate_arm()
                                                      joint_origin_std_rad=s_r,
                                                      joint_offset_std_rad=s_r))
     rng = np.random.default_rng(3)
-    R_es, r_es = exp_so3([0.3, 2.5, -0.4]), np.array([0.01, -0.02, 0.09])
+    e_R_s, r_es = exp_so3([0.3, 2.5, -0.4]), np.array([0.01, -0.02, 0.09])
     n = 300
     q = np.array(rp.home_q) + np.array([0.15 * np.sin(np.linspace(0, 9, n) * (1 + 0.3 * k) + k)
                                         for k in range(7)]).T
@@ -155,9 +155,9 @@ def test_kinematic_consider_covariance_predicts_the_error_of_an_inaccurate_arm()
         off = rng.normal(0, s_r, 7)
         true = np.array([_fk(model, arm.flange_id, qi + off) for qi in q])
         # where the tip is on the pad for the true arm: the contacts the sensor reports
-        c = np.array([R_es.T @ ((np.linalg.inv(T) @ np.append(tip, 1.0))[:3] - r_es)
+        c = np.array([e_R_s.T @ ((np.linalg.inv(T) @ np.append(tip, 1.0))[:3] - r_es)
                       for T in true])
-        res = refine(R_es, r_es, g_T_e[:, :3, 3], g_T_e[:, :3, :3], c, q=q, kinematics=ku,
+        res = refine(e_R_s, r_es, g_T_e[:, :3, 3], g_T_e[:, :3, :3], c, q=q, kinematics=ku,
                      block=30)
         errs.append(res.r_es - r_es)
         stds.append(np.sqrt(np.diag(res.covariance)[:3]))
@@ -165,7 +165,7 @@ def test_kinematic_consider_covariance_predicts_the_error_of_an_inaccurate_arm()
     std = np.mean(stds, axis=0)
     assert np.all(rms_err < 2.0 * std) and np.all(rms_err > std / 3.0), (rms_err, std)
     # without the profile's accuracy the covariance knows nothing of it: far too confident
-    bare = refine(R_es, r_es, g_T_e[:, :3, 3], g_T_e[:, :3, :3], c, block=30)
+    bare = refine(e_R_s, r_es, g_T_e[:, :3, 3], g_T_e[:, :3, :3], c, block=30)
     assert np.all(np.sqrt(np.diag(bare.covariance)[:3]) < std / 3.0)
 
 
@@ -225,13 +225,13 @@ def test_the_cells_biases_are_no_grasp_change_and_do_not_hide_a_step_in_the_roll
 
 
 def _estimator(noise, seed=0, slip=None, slip_at=None):
-    """A CalibrationEstimator fed a synthetic run (its R_es, r_es set as the primitives would)."""
+    """A CalibrationEstimator fed a synthetic run (its e_R_s, r_es set as the primitives would)."""
     sp = load_sensor("myrmex16")
     pp = load_procedure("default", ["object.tip_radius_m=0", "object.tip_radius_std_m=0"])
     est = CalibrationEstimator(sp, pp.estimators, pp.teach_in)
     p_e, R_e, c, ph, t = sphere_contacts(R_TRUE, R_TRUE_ES, TIP, n=1500, seed=seed, noise=noise,
                                          slip_at=slip_at, slip=slip)
-    est.R_es, est.r_es = R_TRUE.copy(), R_TRUE_ES.copy()
+    est.e_R_s, est.r_es = R_TRUE.copy(), R_TRUE_ES.copy()
     depth = -c[:, 2]
     for i in range(len(c)):
         if i == 0 or ph[i] != ph[i - 1]:

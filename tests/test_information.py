@@ -20,13 +20,13 @@ def _samples(n: int, seed: int = 0, roll_axes: str = "xyz"):
 
 def test_the_information_is_the_batch_constraints_with_the_tip_marginalised():
     R_e, c = _samples(200)
-    R_es = exp_so3(np.array([0.3, -0.2, 1.0]))
+    e_R_s = exp_so3(np.array([0.3, -0.2, 1.0]))
     sigma = 2e-4
     mon = InformationMonitor(correlation_s=0.5, correlation_m=0.005)
     for Re, ci in zip(R_e, c, strict=True):
-        mon.add(Re, ci, R_es, sigma, spacing_s=1.0, spacing_m=0.0)  # each sample independent
+        mon.add(Re, ci, e_R_s, sigma, spacing_s=1.0, spacing_m=0.0)  # each sample independent
     theta = np.concatenate([np.zeros(3), [0.1, 0.0, 0.05], np.zeros(3)])
-    J = _jacobian(theta, R_es, np.zeros((200, 3)), R_e, c)
+    J = _jacobian(theta, e_R_s, np.zeros((200, 3)), R_e, c)
     expected = _marginal_info(J) / sigma**2
     assert np.allclose(mon.information(), expected, rtol=1e-9, atol=1e-6 * np.abs(expected).max())
 

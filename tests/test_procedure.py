@@ -65,6 +65,6 @@ def test_later_rounds_start_where_the_procedure_profile_says():
             goals.append(goal)
 
     cal = Dry(None, None, rp, sp, pp)
-    cal.est.R_es = np.eye(3)
+    cal.est.e_R_s = np.eye(3)
     cal._sequence()
     assert np.allclose(goals[1], [sp.size_m[0] / 2 - pp.ep1.border_m - 0.007, 0.0])

@@ -107,10 +107,10 @@ def test_a_diverged_estimate_stops_the_run_naming_the_estimate(profiles):
 
     class Diverging(Calibration):
         def _tool(self):
-            R_es, r_es = super()._tool()
+            e_R_s, r_es = super()._tool()
             if self._phase is not None and self._phase.value == "ep1":
-                R_es = np.full((3, 3), np.nan)  # as gains of 1e300 made it
-            return R_es, r_es
+                e_R_s = np.full((3, 3), np.nan)  # as gains of 1e300 made it
+            return e_R_s, r_es
 
     cal = Diverging(SimRobot(world, rp, 0.004), SimSensor(world, sp), rp, sp, pp)
     with pytest.raises(SafetyStop) as exc:

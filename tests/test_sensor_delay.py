@@ -75,7 +75,7 @@ def test_the_fit_recovers_a_delay_from_a_synthetic_square_and_rolls():
     """No simulator: a flange sliding a square (with a turn) and rolling about the contact,
     the contacts computed exactly and then delayed by 12 ms."""
     rng = np.random.default_rng(0)
-    R_es = exp_so3([0.3, -0.2, 0.5])
+    e_R_s = exp_so3([0.3, -0.2, 0.5])
     r_es = np.array([0.01, -0.02, 0.12])
     tip = np.array([0.5, 0.1, 0.3])
     dt, delay = 0.004, 0.012
@@ -94,19 +94,19 @@ def test_the_fit_recovers_a_delay_from_a_synthetic_square_and_rolls():
     p_e = np.empty((len(t), 3))
     for i in range(len(t)):
         R_e[i] = exp_so3(axis * roll[i] + np.array([0, 0, 0.1 * np.sin(t[i] / 3.0)]))
-        p_e[i] = tip - R_e[i] @ (r_es + R_es @ c[i])
+        p_e[i] = tip - R_e[i] @ (r_es + e_R_s @ c[i])
     # the sensor shows the contact of 12 ms before its stamp
     c_seen = np.array([np.interp(t - delay, t, c[:, j]) for j in range(3)]).T
     c_seen[:, :2] += rng.normal(0, 2e-5, (len(t), 2))
     keep = t > 0.1
-    res = refine(R_es @ exp_so3([0.0, 0.0, 0.01]), r_es + 1e-3, p_e[keep], R_e[keep],
+    res = refine(e_R_s @ exp_so3([0.0, 0.0, 0.01]), r_es + 1e-3, p_e[keep], R_e[keep],
                  c_seen[keep], t=t[keep], fit_delay=True)
     assert res.sensor_delay_s == pytest.approx(delay, abs=3e-4)
     assert res.sensor_delay_std_s < 1e-3
-    e_t, e_r = pose_errors(make_T(res.R_es, res.r_es), make_T(R_es, r_es))
+    e_t, e_r = pose_errors(make_T(res.e_R_s, res.r_es), make_T(e_R_s, r_es))
     assert e_t < 5e-5 and np.degrees(e_r) < 0.01
-    without = refine(R_es, r_es, p_e[keep], R_e[keep], c_seen[keep], t=t[keep])
-    assert pose_errors(make_T(without.R_es, without.r_es), make_T(R_es, r_es))[1] > 3 * e_r
+    without = refine(e_R_s, r_es, p_e[keep], R_e[keep], c_seen[keep], t=t[keep])
+    assert pose_errors(make_T(without.e_R_s, without.r_es), make_T(e_R_s, r_es))[1] > 3 * e_r
 
 
 def test_poses_at_interpolates_between_samples():
@@ -149,9 +149,9 @@ def test_a_bad_delay_in_a_tool_frame_is_refused_in_one_line(bad, match):
 def _square_and_rolls(pitch_rel_error: float, delay: float = 0.012, spot=(0.01, 0.005)):
     """A flange sliding a 30 mm square (with a turn) then rolling about a contact off the pad's
     centre; the contacts computed exactly, delayed, and read on a grid whose real pitch is the
-    profile's times ``1 + pitch_rel_error``. (p_e, R_e, c_seen, t, R_es, r_es)."""
+    profile's times ``1 + pitch_rel_error``. (p_e, R_e, c_seen, t, e_R_s, r_es)."""
     rng = np.random.default_rng(0)
-    R_es = exp_so3([0.3, -0.2, 0.5])
+    e_R_s = exp_so3([0.3, -0.2, 0.5])
     r_es = np.array([0.01, -0.02, 0.12])
     tip = np.array([0.5, 0.1, 0.3])
     t = np.arange(0.0, 24.0, 0.004)
@@ -166,24 +166,24 @@ def _square_and_rolls(pitch_rel_error: float, delay: float = 0.012, spot=(0.01, 
     axis = np.array([1.0, 0.5, 0.0]) / np.sqrt(1.25)
     R_e = np.array([exp_so3(axis * roll[i] + np.array([0, 0, 0.1 * np.sin(t[i] / 3.0)]))
                     for i in range(len(t))])
-    p_e = tip - np.einsum("nij,nj->ni", R_e, r_es + c @ R_es.T)
+    p_e = tip - np.einsum("nij,nj->ni", R_e, r_es + c @ e_R_s.T)
     c_seen = np.array([np.interp(t - delay, t, c[:, j]) for j in range(3)]).T
     c_seen[:, :2] /= 1.0 + pitch_rel_error  # a larger grid: every contact nearer the centre
     c_seen[:, :2] += rng.normal(0, 2e-5, (len(t), 2))
     keep = t > 0.1
-    return p_e[keep], R_e[keep], c_seen[keep], t[keep], R_es, r_es
+    return p_e[keep], R_e[keep], c_seen[keep], t[keep], e_R_s, r_es
 
 
 def test_the_fit_estimates_the_taxel_pitch_from_the_slides():
-    p_e, R_e, c, t, R_es, r_es = _square_and_rolls(0.025)
-    res = refine(R_es @ exp_so3([0.0, 0.0, 0.01]), r_es + 1e-3, p_e, R_e, c, t=t,
+    p_e, R_e, c, t, e_R_s, r_es = _square_and_rolls(0.025)
+    res = refine(e_R_s @ exp_so3([0.0, 0.0, 0.01]), r_es + 1e-3, p_e, R_e, c, t=t,
                  fit_delay=True)
     assert res.pitch_scale == pytest.approx(0.025, abs=2e-4) and res.pitch_scale_std < 2e-4
     assert res.sensor_delay_s == pytest.approx(0.012, abs=3e-4)
-    e_t, e_r = pose_errors(make_T(res.R_es, res.r_es), make_T(R_es, r_es))
+    e_t, e_r = pose_errors(make_T(res.e_R_s, res.r_es), make_T(e_R_s, r_es))
     assert e_t < 5e-5 and np.degrees(e_r) < 0.01
     # the rolls' spot sits 11 mm off the centre: an unfitted pitch moves the frame by 2.5 % of it
-    clean = refine(R_es, r_es, p_e, R_e, _square_and_rolls(0.0)[2], t=t, fit_delay=True)
+    clean = refine(e_R_s, r_es, p_e, R_e, _square_and_rolls(0.0)[2], t=t, fit_delay=True)
     assert abs(clean.pitch_scale) < 3 * clean.pitch_scale_std + 1e-4
 
 

@@ -14,10 +14,10 @@ def test_capped_pivot_keeps_the_contact_point_still(profiles):
     rp = rp.model_copy(update={"max_linear_speed_m_s": 0.005, "max_angular_speed_rad_s": 1.0})
     servo = TactileServo(ArmModel(rp), rp, pp.servo, sp.compliance_m_per_n)
     g_T_e = np.eye(4)
-    R_es, r_es = np.eye(3), np.array([0.0, 0.0, 0.2])  # a long tool: the pivot needs speed
+    e_R_s, r_es = np.eye(3), np.array([0.0, 0.0, 0.2])  # a long tool: the pivot needs speed
     contact = Contact(True, 100.0, pp.servo.f_des_n, 0.0, 0.0, 9, 20.0)
     goal = ServoGoal(w_e=np.array([0.3, 0.0, 0.0]), pivot=True)
-    tw = servo.twist(g_T_e, R_es, r_es, contact, goal)
+    tw = servo.twist(g_T_e, e_R_s, r_es, contact, goal)
     v, w = tw[:3], tw[3:]
     assert np.linalg.norm(v) <= 0.005 + 1e-12  # the cap binds ...
     assert np.linalg.norm(w) < 0.3 - 1e-6  # ... and slows the rotation with it

@@ -66,7 +66,7 @@ def test_reestimation_gives_the_identical_frame(live):
     path, result, (rp, sp, pp), truth = live
     batch, session = reestimate(path, rp, sp, pp)
     assert session.complete and session.n_ticks == result.ticks
-    assert batch.R_es.tobytes() == result.batch.R_es.tobytes()
+    assert batch.e_R_s.tobytes() == result.batch.e_R_s.tobytes()
     assert batch.r_es.tobytes() == result.batch.r_es.tobytes()
     assert batch.covariance.tobytes() == result.batch.covariance.tobytes()
     # metadata as loaded, and the truth only in its own channel

@@ -136,7 +136,7 @@ def one_trial(args: tuple[int, str, str, str]) -> dict:
     out = {**base, "warnings": list(res.warnings),
            **frame_consistency(res.frame.T, truth, res.frame.covariance),
            "online_translation_mm": float(np.linalg.norm(res.online_r_es - truth[:3, 3]) * 1000),
-           "online_rotation_deg": float(np.degrees(rotation_angle(res.online_R_es,
+           "online_rotation_deg": float(np.degrees(rotation_angle(res.online_e_R_s,
                                                                   truth[:3, :3]))),
            "robot_time_s": res.robot_time_s}
     est = res.estimator

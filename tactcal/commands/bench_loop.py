@@ -51,7 +51,7 @@ class ControlTick:
         for a in np.linspace(0, 2 * np.pi, 64, endpoint=False):
             w = np.exp(-((x - 1e-3 * np.cos(a)) ** 2 + (y - 1e-3 * np.sin(a)) ** 2) / 3.2e-5)
             self.images.append((units * w / w.sum()).astype(np.float32))
-        self.R_es = np.eye(3)
+        self.e_R_s = np.eye(3)
         self.r_es = np.array([0.0, 0.0, 0.1])
         self.k = 0
 
@@ -63,7 +63,7 @@ class ControlTick:
         contact = self.features(self.images[self.k % 64])
         g_T_e, J = self.arm.fk_jacobian(q)
         self.est.observe(t, g_T_e, contact)
-        tw = self.servo.twist(g_T_e, self.R_es, self.r_es, contact, self.goal)
+        tw = self.servo.twist(g_T_e, self.e_R_s, self.r_es, contact, self.goal)
         return self.servo.step(J, tw, dt)
 
 

@@ -182,7 +182,7 @@ def calibrate(
                       "parent_frame": frame.parent_frame, "child_frame": frame.child_frame,
                       "std_translation_m": frame.quality["std_translation_m"],
                       "std_rotation_rad": frame.quality["std_rotation_rad"]},
-            "online": pose_json(make_T(result.online_R_es, result.online_r_es)),
+            "online": pose_json(make_T(result.online_e_R_s, result.online_r_es)),
             "batch_rms_residual_m": result.batch.rms_m,
             "robot_time_s": result.robot_time_s,
             "wall_time_s": wall,
@@ -196,7 +196,7 @@ def calibrate(
             if setup.world.harsh is not None:
                 doc["truth"]["harsh"] = setup.world.truth()["harsh"]
             doc["error"] = pose_error(frame.T, truth)
-            doc["online_error"] = pose_error(make_T(result.online_R_es, result.online_r_es), truth)
+            doc["online_error"] = pose_error(make_T(result.online_e_R_s, result.online_r_es), truth)
         if cell is not None:
             doc["wire"] = cell_stats(cell)
         if isinstance(setup.robot, RecordedSource):
@@ -224,7 +224,7 @@ def _print_summary(result: CalibrationResult, truth: np.ndarray | None, output: 
     err.print(table)
     if truth is not None:
         e = pose_error(T, truth)
-        R_on = result.online_R_es
+        R_on = result.online_e_R_s
         e_on = pose_error(np.block([[R_on, result.online_r_es[:, None]], [np.zeros((1, 3)), 1]]),
                           truth)
         err.print(f"error vs truth: refined {e['translation_m'] * 1000:.3f} mm, "
@@ -326,7 +326,7 @@ def _replay(setup: Setup, path: Path, partial: bool, output: Path, force: bool,
     truth = np.asarray(info["truth"][0]["e_T_s"]) if info["truth"] else None
     err.print(f"re-estimated from {info['ticks']} recorded ticks in {wall:.1f} s")
     if report is not None:
-        result = CalibrationResult(frame=frame, online_R_es=est.R_es.copy(),
+        result = CalibrationResult(frame=frame, online_e_R_s=est.e_R_s.copy(),
                                    online_r_es=est.r_es.copy(), batch=info["batch"], phases=[],
                                    robot_time_s=0.0, ticks=info["ticks"],
                                    warnings=list(info["batch"].warnings), estimator=est)

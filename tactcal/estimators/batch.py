@@ -7,10 +7,10 @@ sphere of radius rho (0: a point) with a fixed centre p; the pad meets it one
 radius from the centre along the pad's normal, so the centre sits at
 ``c_i + rho e_z`` in the sensor frame and
 
-    res_i = p_e,i + R_e,i (r_es + R_es (c_i + rho e_z)) - p  = 0.
+    res_i = p_e,i + R_e,i (r_es + e_R_s (c_i + rho e_z)) - p  = 0.
 
-Unknowns: a small rotation ``phi`` with ``R_es = exp(phi) R_es0`` (about the
-flange's axes), ``r_es``, and the nuisance ``p``. Slides (EP1, EP2) fix R_es;
+Unknowns: a small rotation ``phi`` with ``e_R_s = exp(phi) e_R_s0`` (about the
+flange's axes), ``r_es``, and the nuisance ``p``. Slides (EP1, EP2) fix e_R_s;
 rolls (EP3) separate r_es from p. Solved with ``scipy.optimize.least_squares``
 (soft-L1 loss, so a stray centroid does not pull the answer) with the
 analytic Jacobian; the covariance is ``s^2 (J^T J)^-1`` with s^2 the residual
@@ -68,7 +68,7 @@ from tactcal.frames import exp_so3
 
 @dataclass
 class BatchResult:
-    R_es: np.ndarray
+    e_R_s: np.ndarray
     r_es: np.ndarray
     tip_world: np.ndarray
     covariance: np.ndarray  # 6 x 6, (x, y, z, rotX, rotY, rotZ)
@@ -338,7 +338,7 @@ def block_samples(t: np.ndarray | None, idx: np.ndarray, minimum: int = 100,
 def solve(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
           loss_scale_m: float = 0.0005) -> np.ndarray:
     """The least-squares parameters (phi, r_es, p) for samples whose contacts ``c`` already
-    carry the tip's radius; ``R_es = exp(phi) R0``."""
+    carry the tip's radius; ``e_R_s = exp(phi) R0``."""
     tip0 = np.mean(p_e + np.einsum("nij,nj->ni", R_e, r0 + c @ R0.T), axis=0)
     theta0 = np.concatenate([np.zeros(3), r0, tip0])
     sol = least_squares(_residuals, theta0, jac=_jacobian, args=(R0, p_e, R_e, c),
@@ -371,7 +371,7 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
            max_kinematic_samples: int = 300, depth_rel_std: float = 0.0,
            t: np.ndarray | None = None, delay_std_s: float = 0.0,
            region_m: float = 0.02, fit_delay: bool = False) -> BatchResult:
-    """Refine (R_es, r_es) from N samples: p_e (N,3), R_e (N,3,3), c (N,3); a sphere tip of
+    """Refine (e_R_s, r_es) from N samples: p_e (N,3), R_e (N,3,3), c (N,3); a sphere tip of
     ``radius_m`` (1-sigma ``radius_std_m``); the foam depth ``-c_z`` known to a relative
     ``depth_rel_std``; with ``q`` (N, n) and ``kinematics`` the arm's kinematic uncertainty
     enters the covariance too; with the sample times ``t`` (N,) and ``fit_delay``, the
@@ -480,7 +480,7 @@ def refine(R0: np.ndarray, r0: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: 
         warnings.append("weak excitation: the slides did not pin the rotation (worst "
                         f"{np.degrees(tot['worst_std_rotation_rad']):.3f} deg); repeat with "
                         "longer EP1/EP2 slides")
-    return BatchResult(R_es=R, r_es=th[3:6].copy(), tip_world=th[6:9].copy(), covariance=cov,
+    return BatchResult(e_R_s=R, r_es=th[3:6].copy(), tip_world=th[6:9].copy(), covariance=cov,
                        rms_m=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))), n_samples=len(c),
                        residuals_m=np.linalg.norm(res, axis=1), excitation=exc, warnings=warnings,
                        expected_rms_kinematic_m=float(np.sqrt(kin_ms)), used_idx=idx,

@@ -120,7 +120,7 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
     if n_blocks < 2 * min_blocks:
         return GraspChange(False, 0.0, float("inf"), 0)
     th = np.concatenate([np.zeros(3), whole.r_es, whole.tip_world])
-    R = whole.R_es
+    R = whole.e_R_s
     world = p_e + np.einsum("nij,nj->ni", R_e, whole.r_es + c @ R.T)
     res = (world - whole.tip_world).ravel()
     J = _jacobian(th, R, p_e, R_e, c)  # columns: rotation, translation, tip

@@ -53,21 +53,21 @@ class Handedness:
 
 
 def handedness(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
-               ok: np.ndarray, R_es: np.ndarray, r_es: np.ndarray,
+               ok: np.ndarray, e_R_s: np.ndarray, r_es: np.ndarray,
                max_gap_s: float = 0.05) -> Handedness:
     """The map between the contact's motion on the pad predicted from the flange's (with the
-    frame ``R_es, r_es`` so far) and the one the taxels show, over the in-contact samples."""
+    frame ``e_R_s, r_es`` so far) and the one the taxels show, over the in-contact samples."""
     i = np.flatnonzero(ok[1:-1]) + 1
     i = i[ok[i - 1] & ok[i + 1]]
     dt = t[i + 1] - t[i - 1]
     i, dt = i[(dt > 0) & (dt < max_gap_s)], dt[(dt > 0) & (dt < max_gap_s)]
     if len(i) < 3:
         return Handedness(0.0, 0.0, 0)
-    x_e = r_es + c[i] @ R_es.T  # the contact, a point on the tool, in the flange frame
+    x_e = r_es + c[i] @ e_R_s.T  # the contact, a point on the tool, in the flange frame
     v = ((p_e[i + 1] - p_e[i - 1]) + np.einsum("nij,nj->ni", R_e[i + 1] - R_e[i - 1], x_e)) \
         / dt[:, None]
     # the pad moves by v over a fixed tip: the contact moves by -v, in the sensor frame
-    pred = -np.einsum("ji,nj->ni", R_es, np.einsum("nji,nj->ni", R_e[i], v))[:, :2]
+    pred = -np.einsum("ji,nj->ni", e_R_s, np.einsum("nji,nj->ni", R_e[i], v))[:, :2]
     seen = (c[i + 1, :2] - c[i - 1, :2]) / dt[:, None]
     fast = np.linalg.norm(pred, axis=1) > MIN_SPEED_M_S
     pred, seen = pred[fast], seen[fast]
@@ -117,16 +117,16 @@ def _high_pass(x: np.ndarray, k: int) -> np.ndarray:
 
 
 def normal_lag(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray, ok: np.ndarray,
-               R_es: np.ndarray, r_es: np.ndarray, max_gap_s: float = 0.05) -> NormalLag:
+               e_R_s: np.ndarray, r_es: np.ndarray, max_gap_s: float = 0.05) -> NormalLag:
     """The lag between the flange-carried contact's travel along the pad's normal and the
     contact's depth (``-c_z``), over the ``ok`` samples (contiguous stretches of them)."""
     i = np.flatnonzero(ok)
     if len(i) < MIN_STRETCH:
         return NormalLag(0.0, 0.0)
     t, p_e, R_e, c = t[i], p_e[i], R_e[i], c[i]
-    n = np.einsum("nij,j->ni", R_e, R_es[:, 2]).mean(axis=0)
+    n = np.einsum("nij,j->ni", R_e, e_R_s[:, 2]).mean(axis=0)
     n /= np.linalg.norm(n)
-    x_e = r_es + (c * np.array([1.0, 1.0, 0.0])) @ R_es.T  # the pad's point at the contact
+    x_e = r_es + (c * np.array([1.0, 1.0, 0.0])) @ e_R_s.T  # the pad's point at the contact
     travel = (p_e + np.einsum("nij,nj->ni", R_e, x_e)) @ n
     depth = -c[:, 2]
     stretches = [s for s in np.split(np.arange(len(t)), np.flatnonzero(np.diff(t) > max_gap_s) + 1)
@@ -175,7 +175,7 @@ STRUCTURES = {
 MIN_SHARE = 0.25  # of the residual's sum of squares a structure must explain to be named
 
 
-def residual_structure(res: np.ndarray, J: np.ndarray, R_e: np.ndarray, R_es: np.ndarray,
+def residual_structure(res: np.ndarray, J: np.ndarray, R_e: np.ndarray, e_R_s: np.ndarray,
                        c: np.ndarray, v: np.ndarray, rolls: np.ndarray) -> dict[str, float]:
     """The share of the residual ``res`` (N, 3) each structure of :data:`STRUCTURES` explains
     beyond what the fit's columns ``J`` (3N, P) absorb; ``c`` (N, 3) the contacts, ``v``
@@ -185,7 +185,7 @@ def residual_structure(res: np.ndarray, J: np.ndarray, R_e: np.ndarray, R_es: np
     total = float(r @ r)
     if total <= 0 or len(c) < 30:
         return dict.fromkeys(STRUCTURES, 0.0)
-    n_w = np.einsum("nij,j->ni", R_e, R_es[:, 2])
+    n_w = np.einsum("nij,j->ni", R_e, e_R_s[:, 2])
     rho2 = np.sum(c[:, :2] ** 2, axis=1)
     speed = np.linalg.norm(v, axis=1)
     moving = speed > 1e-4
@@ -194,7 +194,7 @@ def residual_structure(res: np.ndarray, J: np.ndarray, R_e: np.ndarray, R_es: np
     columns = {
         "curved pad": [n_w * (rho2 - rho2.mean())[:, None]],
         "timing": [along, v * rolls[:, None]],
-        "pitch per axis": [np.einsum("nij,j->ni", R_e, R_es[:, 0]) * c[:, :1]],
+        "pitch per axis": [np.einsum("nij,j->ni", R_e, e_R_s[:, 0]) * c[:, :1]],
     }
     try:
         Q, _ = np.linalg.qr(J)

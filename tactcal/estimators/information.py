@@ -4,7 +4,7 @@ accumulated tick by tick, so a primitive can end when it has shown what it is th
 Each contact sample constrains the tool through the batch refinement's point-contact residual
 (:mod:`tactcal.estimators.batch`), linearised at the current online estimate:
 
-    J_i = [ -R_e,i [R_es c_i]x ,  R_e,i ,  -I ]      (rotation, translation, tip centre)
+    J_i = [ -R_e,i [e_R_s c_i]x ,  R_e,i ,  -I ]      (rotation, translation, tip centre)
 
 Its information ``J_i^T J_i / sigma_eff^2`` is summed with the tip's centre marginalised out
 (Schur complement; the tip block is the summed weight times ``I``). ``sigma_eff`` is
@@ -47,12 +47,12 @@ def _worst_std(info: np.ndarray, directions: np.ndarray) -> float:
     return float(np.sqrt(1.0 / lam)) if lam > 1e-300 else float("inf")
 
 
-def sample_terms(R_e: np.ndarray, c_s: np.ndarray, R_es: np.ndarray,
+def sample_terms(R_e: np.ndarray, c_s: np.ndarray, e_R_s: np.ndarray,
                  weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """The summed (weighted J6^T J6, J6^T, weight) of samples (N,) with flange rotations
     ``R_e`` (N, 3, 3), contacts ``c_s`` (N, 3) and weights ``weight`` (N,) (1 / sigma^2 times
     each sample's independent share)."""
-    Rc = np.asarray(c_s, float) @ R_es.T  # R_es c, per sample
+    Rc = np.asarray(c_s, float) @ e_R_s.T  # e_R_s c, per sample
     S = np.zeros((len(Rc), 3, 3))
     S[:, 0, 1], S[:, 0, 2] = -Rc[:, 2], Rc[:, 1]
     S[:, 1, 0], S[:, 1, 2] = Rc[:, 2], -Rc[:, 0]
@@ -92,13 +92,13 @@ class InformationMonitor:
         self._xy = np.zeros((256, 2))
         self.samples = 0
 
-    def add(self, R_e: np.ndarray, c_s: np.ndarray, R_es: np.ndarray, sigma_m: float,
+    def add(self, R_e: np.ndarray, c_s: np.ndarray, e_R_s: np.ndarray, sigma_m: float,
             spacing_s: float, spacing_m: float) -> None:
         """One contact sample: flange rotation ``R_e``, contact ``c_s`` in the sensor frame,
-        the current estimate ``R_es``; ``sigma_m`` its error; ``spacing_s`` and ``spacing_m``
+        the current estimate ``e_R_s``; ``sigma_m`` its error; ``spacing_s`` and ``spacing_m``
         the time and the distance on the pad since the previous sample added."""
         J6 = np.empty((3, 6))
-        J6[:, :3] = -R_e @ _skew(R_es @ c_s)
+        J6[:, :3] = -R_e @ _skew(e_R_s @ c_s)
         J6[:, 3:] = R_e
         # of the samples within one correlation time, or one correlation length on the pad
         # (the taxels' bias pattern), only one counts as independent

@@ -70,8 +70,8 @@ class KinematicUncertainty:
         for i in range(m):
             pin.computeJointJacobians(model, data, q[i])  # also the joint placements oMi
             pin.updateFramePlacements(model, data)
-            oMe = data.oMf[fid]
-            R_E[i], p_E[i] = oMe.rotation, oMe.translation
+            g_T_e = data.oMf[fid]
+            R_E[i], p_E[i] = g_T_e.rotation, g_T_e.translation
             Jw[i] = data.J
             for k in range(n):
                 F = data.oMi[parents[k]] * placements[k]

@@ -75,7 +75,7 @@ class Snapshot:
 
     phase: str
     t: float
-    R_es: np.ndarray
+    e_R_s: np.ndarray
     r_es: np.ndarray
 
 
@@ -112,7 +112,7 @@ class CalibrationEstimator:
         self.n = 0
         self.phase = ""
         self._phase_start = 0
-        self.R_es: np.ndarray | None = None  # current estimate of e_R_s
+        self.e_R_s: np.ndarray | None = None  # current estimate of e_R_s
         self.r_es = np.zeros(3)
         self.alpha = 0.0
         self._normal: NormalEstimator | None = None
@@ -136,10 +136,10 @@ class CalibrationEstimator:
     def begin(self, phase: Phase | str) -> None:
         self.phase = Phase(phase).value  # the recorded name: the sample arrays hold plain strings
         self._phase_start = self.n
-        if phase in ("ep1", "ep2") and self.R_es is not None:
+        if phase in ("ep1", "ep2") and self.e_R_s is not None:
             if self._normal is None:
-                self._normal = NormalEstimator(self.R_es[:, 2], self.p.gamma_n, self.p.beta_n)
-            self._normal.n = self.R_es[:, 2].copy()  # EST1 may have turned the frame about it
+                self._normal = NormalEstimator(self.e_R_s[:, 2], self.p.gamma_n, self.p.beta_n)
+            self._normal.n = self.e_R_s[:, 2].copy()  # EST1 may have turned the frame about it
         if phase == "ep3" and self._trans is None:
             self._trans = TranslationEstimator(self.r_es, self.p.gamma_r, self.p.beta_r)
 
@@ -171,7 +171,7 @@ class CalibrationEstimator:
     def _add_information(self, t: float, R_e: np.ndarray, c: np.ndarray) -> None:
         """A contact the batch will use adds to the running information (every
         ``update_every``-th tick: the information of its neighbours is nearly the same)."""
-        if (self.R_es is None or self.phase not in CONTACT_PHASES
+        if (self.e_R_s is None or self.phase not in CONTACT_PHASES
                 or np.any(np.abs(c[:2]) > self._info_half)):
             return
         first = self._info_t is None
@@ -180,12 +180,12 @@ class CalibrationEstimator:
         self._info_t, self._info_c = t, c[:2].copy()
         sp = self.sensor
         sigma = float(np.sqrt(2.0 * sp.centroid_bias_m**2 + (sp.compliance_rel_error * c[2]) ** 2))
-        self.information.add(R_e, c, self.R_es, sigma, spacing_s, spacing_m)
+        self.information.add(R_e, c, self.e_R_s, sigma, spacing_s, spacing_m)
 
     def _online_update(self) -> None:
         m = self.n - 1 - self._lag
         lo = m - self._lag
-        if lo < self._phase_start or self.R_es is None:
+        if lo < self._phase_start or self.e_R_s is None:
             return
         if not self._ok[lo:self.n].all():
             return
@@ -199,7 +199,7 @@ class CalibrationEstimator:
             c, c_dot = contact_velocity(self._t, self._c[:, :2], m, self.p.median_window,
                                         self.p.derivative_window // 2)
             c3 = np.array([c[0], c[1], self._c[m, 2]])
-            y = regressor_target(self.R_es, c3, np.append(c_dot, 0.0), v_e, w_e)
+            y = regressor_target(self.e_R_s, c3, np.append(c_dot, 0.0), v_e, w_e)
             r = self._trans.update(w_e, y)
             self.r_es = r.copy()
             self.translation_trace.t.append(self._t[m])
@@ -216,13 +216,13 @@ class CalibrationEstimator:
         elif phase == "ep1":
             out.update(self._end_ep1(sl))
         elif phase == "ep2" and self._normal is not None:
-            before = self.R_es.copy()
-            self.R_es = align_normal(self.R_es, self._normal.n)
-            out["normal_change_rad"] = rotation_angle(before, self.R_es)
+            before = self.e_R_s.copy()
+            self.e_R_s = align_normal(self.e_R_s, self._normal.n)
+            out["normal_change_rad"] = rotation_angle(before, self.e_R_s)
         elif phase == "ep3" and self._trans is not None:
             out["r_es"] = self.r_es.tolist()
-        if self.R_es is not None and phase in ("teach_in", "ep1", "ep2", "ep3"):
-            self.snapshots.append(Snapshot(phase, float(self._t[self.n - 1]), self.R_es.copy(),
+        if self.e_R_s is not None and phase in ("teach_in", "ep1", "ep2", "ep3"):
+            self.snapshots.append(Snapshot(phase, float(self._t[self.n - 1]), self.e_R_s.copy(),
                                            self.r_es.copy()))
         self.phase = ""
         return out
@@ -248,7 +248,7 @@ class CalibrationEstimator:
         R_e = self._Re[sl][first]
         n_e = R_e.T @ d
         self.x_hint = np.array([1.0, 0.0, 0.0])
-        self.R_es = frame_from_normal(n_e, self.x_hint)
+        self.e_R_s = frame_from_normal(n_e, self.x_hint)
         return {"normal": n_e.tolist(), "travel_m": travel, "linearity": linearity}
 
     def _end_ep1(self, sl: slice) -> dict:
@@ -258,11 +258,11 @@ class CalibrationEstimator:
             alpha, linearity, travel = estimate_alpha(pts)
         except ValueError as exc:
             raise EstimationError(f"EP1: {exc}; the slide lost the contact") from None
-        before = self.R_es.copy()
-        R = self.R_es @ Rz(alpha)  # the slide ran along this phase's x'
+        before = self.e_R_s.copy()
+        R = self.e_R_s @ Rz(alpha)  # the slide ran along this phase's x'
         if self._normal is not None:
             R = align_normal(R, self._normal.n)
-        self.R_es = R
+        self.e_R_s = R
         self.alpha = alpha
         res = {"alpha_rad": alpha, "linearity": linearity, "travel_m": travel,
                "rotation_change_rad": rotation_angle(before, R)}
@@ -312,20 +312,20 @@ class CalibrationEstimator:
         """Whether the contacts so far move as the mirror image of the flange's motion (a
         mirrored or transposed taxel map), over the slides (EP1, the moves on the pad, EP2)."""
         n = self.n
-        if self.R_es is None or n < 3:
+        if self.e_R_s is None or n < 3:
             return Handedness(0.0, 0.0, 0)
         ok = self._ok[:n] & np.isin(self._phase[:n], ("ep1", "goto", "ep2"))
-        return handedness(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.R_es,
+        return handedness(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.e_R_s,
                           self.r_es)
 
     def normal_lag(self) -> NormalLag:
         """How far the force reading lags the flange's travel along the normal, over the
         position-controlled contacts so far."""
         n = self.n
-        if self.R_es is None or n < 3:
+        if self.e_R_s is None or n < 3:
             return NormalLag(0.0, 0.0)
         ok = self._ok[:n] & np.isin(self._phase[:n], CONTACT_PHASES)
-        return normal_lag(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.R_es,
+        return normal_lag(self._t[:n], self._pe[:n], self._Re[:n], self._c[:n], ok, self.e_R_s,
                           self.r_es)
 
     def dataset(self) -> ContactSamples:
@@ -342,10 +342,10 @@ class CalibrationEstimator:
                ) -> BatchResult:
         """The batch frame over the captured samples (:class:`BatchSolve`), started from the
         online estimate. Contacts near ``faulty`` taxels are left out."""
-        if self.R_es is None:
+        if self.e_R_s is None:
             raise EstimationError("no rotation estimate: the primitives did not run")
         taxel_warnings = self._exclude_faulty(faulty)
-        solve = BatchSolve(self.sensor, self.p, self.R_es, self.r_es)
+        solve = BatchSolve(self.sensor, self.p, self.e_R_s, self.r_es)
         return solve(self.dataset(), kinematics, obj or ObjectParams(), quality or QualityParams(),
                      t0=float(self._t[0]) if self.n else 0.0, taxel_warnings=taxel_warnings)
 

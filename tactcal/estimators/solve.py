@@ -50,13 +50,13 @@ class EstimationError(RuntimeError):
 
 
 class BatchSolve:
-    """The batch solve over captured samples, from the online estimate ``R_es``, ``r_es``."""
+    """The batch solve over captured samples, from the online estimate ``e_R_s``, ``r_es``."""
 
-    def __init__(self, sensor: SensorProfile, params: EstimatorParams, R_es: np.ndarray,
+    def __init__(self, sensor: SensorProfile, params: EstimatorParams, e_R_s: np.ndarray,
                  r_es: np.ndarray) -> None:
         self.sensor = sensor
         self.p = params
-        self.R_es = R_es
+        self.e_R_s = e_R_s
         self.r_es = r_es
 
     def __call__(self, data: ContactSamples, kinematics: KinematicUncertainty | None,
@@ -151,7 +151,7 @@ class BatchSolve:
     def _fit(self, data: ContactSamples, kinematics: KinematicUncertainty | None,
              obj: ObjectParams) -> BatchResult:
         p_e, R_e, c, ph, q, t = data.p_e, data.R_e, data.c, data.phase, data.q, data.t
-        res = refine(self.R_es, self.r_es, p_e, R_e, c, phases=ph,
+        res = refine(self.e_R_s, self.r_es, p_e, R_e, c, phases=ph,
                      max_std_m=self.p.max_excitation_std_m,
                      max_std_rad=self.p.max_excitation_std_rad, radius_m=obj.tip_radius_m,
                      radius_std_m=obj.tip_radius_std_m, q=q, kinematics=kinematics,
@@ -162,7 +162,7 @@ class BatchSolve:
         # Added to the translation's covariance, in the pad's plane.
         sp = self.sensor
         sys_s = np.diag([sp.centroid_bias_m**2, sp.centroid_bias_m**2, 0.0])
-        res.covariance[:3, :3] += res.R_es @ sys_s @ res.R_es.T
+        res.covariance[:3, :3] += res.e_R_s @ sys_s @ res.e_R_s.T
         return res
 
     def expected_rms_m(self, c: np.ndarray, res: BatchResult) -> float:

@@ -2,15 +2,15 @@
 
 The tip p is fixed in the world and touches the pad at c (sensor frame):
 
-    p = p_e + R_e (r_es + R_es c).
+    p = p_e + R_e (r_es + e_R_s c).
 
 Differentiating, with v_e = R_e^T dp_e/dt and w = flange angular velocity,
 both in the flange frame:
 
-    0 = v_e + w x (r_es + R_es c) + R_es dc/dt
-    =>  w x r_es = y,   y := -R_es dc/dt - v_e - w x (R_es c).
+    0 = v_e + w x (r_es + e_R_s c) + e_R_s dc/dt
+    =>  w x r_es = y,   y := -e_R_s dc/dt - v_e - w x (e_R_s c).
 
-The paper's Eq. 10 keeps only ``-R_es dc/dt`` (it assumes c stays at the
+The paper's Eq. 10 keeps only ``-e_R_s dc/dt`` (it assumes c stays at the
 frame's origin and v_e = 0); we keep every term, so the law holds wherever
 the contact is and while the flange also translates. With ``[w]x r = y`` the
 least-squares normal equations are ``-[w]x^2 r = -[w]x y``, so
@@ -32,13 +32,13 @@ import numpy as np
 from tactcal.frames import skew
 
 
-def regressor_target(R_es: np.ndarray, c: np.ndarray, c_dot: np.ndarray, v_e: np.ndarray,
+def regressor_target(e_R_s: np.ndarray, c: np.ndarray, c_dot: np.ndarray, v_e: np.ndarray,
                      w: np.ndarray) -> np.ndarray:
     """y of ``[w]x r_es = y`` from one sample (all flange frame except c, c_dot: sensor frame)."""
-    Rc = R_es @ c
+    Rc = e_R_s @ c
     w_x_Rc = np.array([w[1] * Rc[2] - w[2] * Rc[1], w[2] * Rc[0] - w[0] * Rc[2],
                        w[0] * Rc[1] - w[1] * Rc[0]])  # np.cross costs 20x more on 3-vectors
-    return -(R_es @ c_dot) - v_e - w_x_Rc
+    return -(e_R_s @ c_dot) - v_e - w_x_Rc
 
 
 class TranslationEstimator:
