@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from tactcal.estimators.information import InformationMonitor, sample_terms
-from tactcal.exploration import CANDIDATE_AXES, ExplorationPlanner, PlannerState, axis_name
 from tactcal.frames import exp_so3, log_so3
 from tactcal.kinematics import ArmModel, dls_velocity
 from tactcal.profile import load_procedure, load_robot, load_sensor
-from tactcal.time_floor import time_floor
+from tactcal.run.exploration import CANDIDATE_AXES, ExplorationPlanner, PlannerState, axis_name
+from tactcal.run.time_floor import time_floor
 
 SIGMA = 1.45e-4
 
@@ -171,8 +171,8 @@ def test_a_whole_run_keeps_every_motion_inside_the_bounds():
     primitive, the flange within its angular and linear speed caps, the contact inside the
     pad's border and the force under its cap; and the run is short."""
     from tactcal.drivers.sim import robot_from_url, sensor_from_url
-    from tactcal.procedure import Calibration
     from tactcal.registry import DeviceContext
+    from tactcal.run.procedure import Calibration
     from tactcal.sim.world import SimWorld
 
     rp, sp, pp = load_robot("lwr4plus"), load_sensor("myrmex16"), load_procedure("default")

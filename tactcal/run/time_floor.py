@@ -41,7 +41,7 @@ import numpy as np
 from tactcal.kinematics import ArmModel, dls_velocity
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 
-RETREAT_M = 0.02  # the retreat's distance off the tip (tactcal.primitives.Retreat)
+RETREAT_M = 0.02  # the retreat's distance off the tip (tactcal.run.primitives.Retreat)
 
 
 @dataclass(frozen=True)

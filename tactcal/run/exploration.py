@@ -45,8 +45,8 @@ from tactcal.estimators.information import (
     sample_terms,
 )
 from tactcal.kinematics import ArmModel, dls_velocity
+from tactcal.perception.tactile import taxel_to_metres
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
-from tactcal.tactile import taxel_to_metres
 
 ROT, TRA = slice(0, 3), slice(3, 6)
 PLAN_DT_S = 0.1  # the planned samples' spacing (s): fine enough for a 4 s cycle

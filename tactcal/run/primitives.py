@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tactcal.perception.tactile import Contact, taxel_to_metres
 from tactcal.phases import Phase
 from tactcal.profile import EP1Params, EP2Params, EP3Params, SensorProfile
-from tactcal.servo import ServoGoal
-from tactcal.tactile import Contact, taxel_to_metres
+from tactcal.run.servo import ServoGoal
 
 
 @dataclass
@@ -309,7 +309,7 @@ class EP3(Primitive):
 
 class ActiveEP3(Primitive):
     """EP3 as active exploration: each roll cycle, and each slide of the contact to a goal on
-    the pad, is chosen when the one before it ends (:mod:`tactcal.exploration`); the contact
+    the pad, is chosen when the one before it ends (:mod:`tactcal.run.exploration`); the contact
     slides while the flange rolls. Ends at the end of a cycle (the flange back where the
     cycle began) once ``done()``, at the latest after ``max_cycles`` rolls.
 
