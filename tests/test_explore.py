@@ -106,6 +106,10 @@ def test_the_default_run_stops_early_and_the_paper_run_does_not():
     paper, world_p = simulate(4, procedure="paper")
     dt, dr = pose_errors(paper.frame.T, world_p.e_T_s)
     assert dt < 0.5e-3 and np.degrees(dr) < 0.3
+    # on the paper's sequence the paper's online estimators land near the truth, less precisely
+    # (with active exploration EST3 only steers: the contact slides while the flange rolls
+    # about combined axes, which biases its regressor)
+    assert np.linalg.norm(paper.online_r_es - world_p.e_T_s[:3, 3]) < 0.01
     names = [p["phase"] for p in paper.phases]
     assert names.count("ep1") >= 2 and "round" in names  # rounds until the rotation settles
     assert next(p for p in paper.phases if p["phase"] == "ep3")["duration_s"] == pytest.approx(

@@ -12,10 +12,9 @@ def test_calibration_meets_accuracy_on_seeds(seed):
     res, world = simulate(seed)
     dt, dr = pose_errors(res.frame.T, world.e_T_s)
     assert dt < 0.5e-3 and np.degrees(dr) < 0.3
-    # the paper's online estimators also land near the truth, less precisely (EST3 the less
-    # for the contact sliding while the flange rolls: the online rotation's error turns the
-    # slide into a bias of its regressor; the pivot only needs centimetres)
-    assert np.linalg.norm(res.online_r_es - world.e_T_s[:3, 3]) < 0.02
+    # the online EST3 only steers the rolls' pivot here (its accuracy on the paper's sequence:
+    # tests/test_explore.py); what the rolls need of it, the contact kept on the pad, is
+    # tests/test_active_explore.py's
     names = [p["phase"] for p in res.phases]
     # active exploration: the goto is its first slide, across EP1's
     assert names[:6] == ["teach_in", "settle", "ep1", "goto", "ep3", "ep2"] and names[-1] == "retreat"
