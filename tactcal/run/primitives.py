@@ -209,8 +209,12 @@ class EP2(Primitive):
     name = Phase.EP2
 
     def __init__(self, p: EP2Params, sensor: SensorProfile,
-                 enough: Callable[[], bool] | None = None, min_goals: int = 1) -> None:
+                 enough: Callable[[], bool] | None = None, min_goals: int = 1,
+                 ramp_s: float = 0.0) -> None:
         self.p = p
+        # the speed ramps up over this long: a contact already sliding (active exploration's
+        # last slide) turns towards the first goal without a step in velocity
+        self.ramp_s = ramp_s
         self.goals = [taxel_to_metres(sensor, col, row) for col, row in p.corners_taxel]
         self.i = 0
         self.enough, self.min_goals = enough, min_goals
@@ -223,7 +227,9 @@ class EP2(Primitive):
         if not c.found:
             return ServoGoal()
         while self.i < len(self.goals):
-            goal = slide_towards(c.xy, self.goals[self.i], self.p.speed_m_s, self.p.reach_m,
+            speed = self.p.speed_m_s * (min(1.0, max(k.t / self.ramp_s, 0.05))
+                                        if self.ramp_s > 0.0 else 1.0)
+            goal = slide_towards(c.xy, self.goals[self.i], speed, self.p.reach_m,
                                  self.p.k_contact)
             if goal is not None:
                 return goal

@@ -40,6 +40,9 @@ from tactcal.run.primitives import EP1, EP2, EP3, ActiveEP3, Hold, Primitive, Re
 
 __all__ = ["Calibration", "CalibrationResult", "QuietReporter", "Reporter", "PHASE_TEXT"]
 
+# with active exploration EP2 follows a contact still sliding: its speed ramps up over this
+EP2_RAMP_S = 0.3
+
 PHASE_TEXT = {
     Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches, then let go",
     Phase.SETTLE: "Settle: holding the contact force",
@@ -241,7 +244,7 @@ class Calibration(TickLoop):
 
     def _ep2(self) -> EP2:
         return EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
-                   self.pp.explore.ep2_min_goals)
+                   self.pp.explore.ep2_min_goals, ramp_s=EP2_RAMP_S if self._active else 0.0)
 
     @property
     def _targets(self) -> tuple[float, float]:
