@@ -78,11 +78,11 @@ def test_a_depth_that_does_not_follow_the_travel_shows_no_lag():
 
 
 def test_an_over_force_from_a_lagging_sensor_names_the_lag():
-    # seed 12 of the harsh world: a sensor 17.5 ms late (18.6 ms with its transfer) makes the
-    # force servo overshoot early in EP3
+    # seed 14 of the harsh world: a sensor 19.2 ms late (about 20 ms with its transfer) makes
+    # the force servo overshoot early in EP3
     with pytest.raises(SafetyStop, match=r"over-force: .*most likely the force reading lags the "
-                                         r"arm's travel along the pad's normal by about 1\d ms"):
-        simulate(12, "harsh")
+                                         r"arm's travel along the pad's normal by about 2\d ms"):
+        simulate(14, "harsh")
 
 
 def _sagging(sag_m_per_m2: float, seed: int = 0):
