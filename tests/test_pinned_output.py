@@ -8,7 +8,8 @@ move the numbers (an estimator's, the simulated world's) updates them here and s
 commit. They last moved with the batch fit's taxel pitch and the delay fitted in the pad's plane
 (cd714cc, da7bd0e: the frame's digits), the plain-loop IK step (9608b1a: the online
 estimate's last digits) and the grasp test's candidate splits (c2f7e5a: the quality's
-consistency figures); the device families and the stage folders left them as they were.
+consistency figures) and active exploration (the run's motions chosen by what they teach: every
+digit); the device families and the stage folders left them as they were.
 """
 
 from __future__ import annotations
@@ -21,10 +22,10 @@ import sys
 import pytest
 import yaml
 
-FRAME = "350d91609b85eedeb8a5ca6c8994f99664fd94087642853d6f31404f4bfb6dfc"
-QUALITY = "62d9efbd9d70a277d7cd9606f00616adfc56095e5dd03b86b967a4a1fd52d972"
-SIM_JSON = "8281bed12fdf037a514b9dc5a5cb00ceda1e2f7d6d71383a16ad367a51673b10"
-REPLAY_JSON = "ec4b974b3d5928125f2873ed3afe04b8a5ade2afe41218739cc0d790bcc64c9a"
+FRAME = "0f058be47af03f3e84a111938af6b47cad431c783715bdc740782e1637a662ed"
+QUALITY = "4f76ffcd059356cbfa74cfeb023b14c4218bb370bf7b819ca7a13def909ac423"
+SIM_JSON = "3377168a68c3f38555cafabfd4b26b18a07c62908a84aaa58bfb4d40b8ae24e8"
+REPLAY_JSON = "e002d04951511e007984c2f7be108a2c50cf97877ed45a568435c84f0b2680da"
 # what differs from one run to the next, or with the machine's paths
 UNSTABLE = {"wall_time_s", "output", "recording", "replay", "tactcal_version"}
 
