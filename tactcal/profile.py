@@ -483,6 +483,18 @@ _KINDS = {"robot": ("robots", RobotProfile), "sensor": ("sensors", SensorProfile
           "procedure": ("procedures", ProcedureProfile)}
 
 
+def joint_speed_bound(robot: RobotProfile) -> float:
+    """The joints' speed a planned motion keeps to: the profile's, or a device family section's
+    ``joint_speed_bound_rad_s`` where tighter (a controller's reduced-speed mode, whose driver
+    holds every command to it)."""
+    bound = robot.max_joint_velocity_rad_s
+    for name in type(robot).model_fields:
+        own = getattr(getattr(robot, name), "joint_speed_bound_rad_s", None)
+        if isinstance(own, float):
+            bound = min(bound, own)
+    return bound
+
+
 @functools.cache
 def profile_model(kind: str) -> type[BaseModel]:
     """The model a ``kind`` profile is validated with: the core's, plus one field per device

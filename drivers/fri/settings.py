@@ -27,6 +27,12 @@ class FriSettings(ProfileSection):
     # other caps say
     t1_max_joint_velocity_rad_s: float = Field(0.2, gt=0.0, le=0.24)
     t1_max_joint_acceleration_rad_s2: float = Field(0.5, gt=0.0, le=0.5)
+
+    @property
+    def joint_speed_bound_rad_s(self) -> float:
+        """The joints' speed a planned motion keeps to (tactcal.profile.joint_speed_bound): in
+        T1 the driver holds every command to it."""
+        return self.t1_max_joint_velocity_rad_s
     guiding_max_lag_rad: float = Field(
         0.05, gt=0.0, le=0.1, description="set-point behind a guided arm beyond this: stop")
     stiffness_ramp_s: float = Field(

@@ -46,7 +46,7 @@ from tactcal.estimators.information import (
 )
 from tactcal.kinematics import ArmModel, dls_velocity
 from tactcal.perception.tactile import taxel_to_metres
-from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
+from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile, joint_speed_bound
 
 ROT, TRA = slice(0, 3), slice(3, 6)
 PLAN_DT_S = 0.1  # the planned samples' spacing (s): fine enough for a 4 s cycle
@@ -168,8 +168,7 @@ class ExplorationPlanner:
         # arm's linear speed
         self.roll_slide_speed = ROLL_SLIDE_SHARE * self.slide_speed
         lim = self.arm.limits
-        t1 = getattr(self.robot, "fri", None)
-        self.joint_speed = min(lim.v_max, getattr(t1, "t1_max_joint_velocity_rad_s", lim.v_max))
+        self.joint_speed = min(lim.v_max, joint_speed_bound(self.robot))
         self.joint_acc = lim.a_max
         # the goals: a grid over the paper's square (EP2's goals), inside the border
         corners = np.array([taxel_to_metres(sp, col, row) for col, row in pp.ep2.corners_taxel])

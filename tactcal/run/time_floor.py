@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tactcal.kinematics import ArmModel, dls_velocity
-from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
+from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile, joint_speed_bound
 
 RETREAT_M = 0.02  # the retreat's distance off the tip (tactcal.run.primitives.Retreat)
 
@@ -74,8 +74,7 @@ def best_roll_rate(robot: RobotProfile, arm: ArmModel, lever_m: float) -> tuple[
     q = np.asarray(robot.home_q, float)
     g_T_e, J = arm.fk_jacobian(q)
     R_e = g_T_e[:3, :3]
-    fri = getattr(robot, "fri", None)
-    v_joint = min(arm.limits.v_max, getattr(fri, "t1_max_joint_velocity_rad_s", np.inf))
+    v_joint = min(arm.limits.v_max, joint_speed_bound(robot))
     d = R_e @ np.array([0.0, 0.0, lever_m])
     best, best_acc = 0.0, 0.0
     rng = np.random.default_rng(0)  # a fixed spread of axes: the floor is the same every time
