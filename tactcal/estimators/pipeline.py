@@ -257,11 +257,13 @@ class CalibrationEstimator:
 
     def handedness(self) -> Handedness:
         """Whether the contacts so far move as the mirror image of the flange's motion (a
-        mirrored or transposed taxel map), over the slides (EP1, the moves on the pad, EP2)."""
+        mirrored or transposed taxel map), over the slides (EP1, the moves on the pad, EP2)
+        and EP3 (its servo's moves to hold the spot run the mirror way too: a goto along
+        EP1's line leaves the slides one direction only)."""
         a = self.capture.arrays()
         if self.e_R_s is None or len(a["t"]) < 3:
             return Handedness(0.0, 0.0, 0)
-        ok = a["ok"] & np.isin(a["phase"], ("ep1", "goto", "ep2"))
+        ok = a["ok"] & np.isin(a["phase"], ("ep1", "goto", "ep3", "ep2"))
         return handedness(a["t"], a["p_e"], a["R_e"], a["c"], ok, self.e_R_s, self.r_es)
 
     def normal_lag(self) -> NormalLag:

@@ -31,15 +31,20 @@ from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.estimators.solve import solve_capture
 from tactcal.frames import rotation_angle
 from tactcal.kinematics import ArmModel
+from tactcal.perception.taxel_health import EXCLUDE_PITCHES
 from tactcal.phases import Phase
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import Recorder
 from tactcal.result.gate import check_frame
 from tactcal.result.toolframe import ToolFrame, tool_frame
+from tactcal.run.exploration import ExplorationPlanner, PlannerState
 from tactcal.run.loop import QuietReporter, Reporter, TickLoop
-from tactcal.run.primitives import EP1, EP2, EP3, Hold, Primitive, Retreat, TeachIn
+from tactcal.run.primitives import EP1, EP2, EP3, ActiveEP3, Hold, Primitive, Retreat, Settle, TeachIn
 
 __all__ = ["Calibration", "CalibrationResult", "QuietReporter", "Reporter", "PHASE_TEXT"]
+
+# with active exploration EP2 follows a contact still sliding: its speed ramps up over this
+EP2_RAMP_S = 0.3
 
 PHASE_TEXT = {
     Phase.TEACH_IN: "Teach-in: guide the tool by hand straight towards the tip until it touches, then let go",
@@ -89,6 +94,8 @@ class Calibration(TickLoop):
             T_est = np.eye(4)
             T_est[:3, :3], T_est[:3, 3] = self.est.e_R_s, self.est.r_es
             self.rec.event(self._t_last, "estimate", observed.get("phase", ""), {"e_T_s": T_est})
+        if isinstance(prim, ActiveEP3):  # what was chosen, and why
+            observed["decisions"] = [d.as_dict() for d in self.planner.decisions]
         return observed
 
     def _tool(self) -> tuple[np.ndarray, np.ndarray]:
@@ -140,10 +147,26 @@ class Calibration(TickLoop):
         self._set_mode(ControlMode.GRAVITY)
         self._run(TeachIn(pp.teach_in.timeout_s))
         self._set_mode(ControlMode.POSITION)
-        self._run(Hold(pp.servo.settle_s))
-        self._run(EP1(pp.ep1, self.sp))
-        self._goto(np.zeros(2))
-        self._run(EP3(pp.ep3, pp.servo.f_des_n, self._translation_known if self._explore else None))
+        if self._active:
+            e = pp.explore
+            self._run(Settle(pp.servo.f_des_n, e.settle_tolerance, e.settle_steady_s,
+                             pp.servo.settle_s))
+            ep1 = EP1(pp.ep1, self.sp, e.steer_angle_rad)
+            self._run(ep1)
+            ep3 = self._active_ep3()
+            # the first slide on its own, across EP1's: two directions of slides show a
+            # mirrored taxel map before any roll (the contact runs off the wrong way)
+            first = self.planner.next_goal(0.0, self._planner_state(ep1.last_xy),
+                                           across=ep1.last_xy - ep1.first_xy)
+            if first is not None:
+                self._goto(first)
+            self._run(ep3)
+        else:
+            self._run(Hold(pp.servo.settle_s))
+            self._run(EP1(pp.ep1, self.sp))
+            self._goto(np.zeros(2))
+            self._run(EP3(pp.ep3, pp.servo.f_des_n,
+                          self._translation_known if self._explore else None))
         if self._explore and not self._translation_known():
             self._warn("EP3 ran all its cycles and the rolls still do not pin the translation "
                        f"to {self._targets[0] * 1000:.3f} mm"
@@ -153,7 +176,7 @@ class Calibration(TickLoop):
             self._rounds_while_the_rotation_is_short()
         else:
             self._rounds_until_the_rotation_settles()
-        self._run(Retreat())
+        self._run(Retreat(speed_m_s=pp.explore.retreat_speed_m_s) if self._active else Retreat())
         self._set_mode(ControlMode.MONITOR)
 
     def _round(self, *primitives: Primitive) -> None:
@@ -195,9 +218,39 @@ class Calibration(TickLoop):
     def _explore(self) -> bool:
         return self.pp.explore.enabled
 
+    @property
+    def _active(self) -> bool:
+        return self.pp.explore.enabled and self.pp.explore.active
+
+    def _planner_state(self, xy: np.ndarray) -> PlannerState:
+        """What the planner decides from: the measured joints, the flange pose, the online
+        estimate, the contact now."""
+        return PlannerState(self._state.q.copy(), self._g_T_e.copy(), self.est.e_R_s.copy(),
+                            self.est.r_es.copy(), np.asarray(xy, float))
+
+    def _active_ep3(self) -> ActiveEP3:
+        """EP3 whose rolls and slides the planner chooses from the data (tactcal.run.exploration)."""
+        pp = self.pp
+        faulty = self.observer.taxel_health.faulty
+        self.planner = ExplorationPlanner(
+            self.rp, self.sp, pp, self.arm, self.est.information, self._targets,
+            lambda: (self.est.faulty_xy(faulty()), EXCLUDE_PITCHES * self.sp.pitch_m))
+
+        def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+            r = self.planner.next_roll(t, self._planner_state(xy))
+            return None if r is None else (r.axis, r.rate, r.period_s)
+
+        def goal(t: float, xy: np.ndarray) -> np.ndarray | None:
+            return self.planner.next_goal(t, self._planner_state(xy))
+
+        return ActiveEP3(pp.ep3, pp.servo.f_des_n, pp.ep2.speed_m_s,
+                         self.planner.roll_slide_speed, pp.ep2.reach_m, roll, goal,
+                         lambda: all(self.planner.known()),
+                         pp.ep3.cycles_per_axis * len(pp.ep3.axes))
+
     def _ep2(self) -> EP2:
         return EP2(self.pp.ep2, self.sp, self._rotation_known if self._explore else None,
-                   self.pp.explore.ep2_min_goals)
+                   self.pp.explore.ep2_min_goals, ramp_s=EP2_RAMP_S if self._active else 0.0)
 
     @property
     def _targets(self) -> tuple[float, float]:
