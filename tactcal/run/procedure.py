@@ -234,7 +234,7 @@ class Calibration(TickLoop):
         faulty = self.observer.taxel_health.faulty
         self.planner = ExplorationPlanner(
             self.rp, self.sp, pp, self.arm, self.est.information, self._targets,
-            lambda: (self.est.faulty_xy(faulty()), EXCLUDE_PITCHES * self.sp.pitch_m))
+            lambda: (self.capture.faulty_xy(faulty()), EXCLUDE_PITCHES * self.sp.pitch_m))
 
         def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float, float] | None:
             r = self.planner.next_roll(t, self._planner_state(xy))
