@@ -63,3 +63,81 @@ def test_the_gate_judges_the_capture_and_its_frame():
     cut = capture.dataset(run[:run.index("ep2")])  # the same samples, the run cut short in EP2
     with pytest.raises(RefusedFrame, match="did not finish EP2"):
         check_frame(cut, result.batch, pp.quality)
+
+
+def _contact(x: float, y: float, force: float = 2.0):
+    from tactcal.perception.tactile import Contact
+
+    return Contact(True, force, force, x, y, 9, 100.0)
+
+
+def test_the_capture_keeps_every_sample_with_its_phase_and_grows():
+    from tactcal.estimators.capture import Capture
+    from tactcal.perception.tactile import NO_CONTACT
+
+    sp = load_sensor("myrmex16")
+    capture = Capture(sp, cap=4)
+    T = np.eye(4)
+    capture.observe(0.0, T, NO_CONTACT, q=np.zeros(7))  # before any phase: no phase name
+    capture.begin("ep1")
+    for k in range(1, 9):
+        T = T.copy()
+        T[0, 3] = 0.001 * k
+        capture.observe(0.01 * k, T, _contact(0.001 * k, 0.0), q=np.full(7, k))
+    capture.end()
+    capture.observe(0.09, T, _contact(0.0, 0.0), q=np.ones(7))  # between phases
+    capture.begin("ep2")
+    capture.observe(0.10, T, _contact(sp.size_m[0] / 2 - 0.001, 0.0), q=np.ones(7))  # at the edge
+    a = capture.arrays()
+    assert capture.samples == 11 and list(a["phase"]) == [""] + ["ep1"] * 8 + ["", "ep2"]
+    assert a["p_e"][8, 0] == 0.008 and a["c"][3, 2] == -sp.compliance_m_per_n * 2.0
+    data = capture.dataset(("ep1",))
+    # in contact and in a contact phase, well inside the pad: the eight samples of EP1
+    assert len(data) == 8 and data.q[-1, 0] == 8 and data.finished == ("ep1",)
+    assert capture.t0 == 0.0
+
+
+def test_the_faulty_taxels_excluded_leave_the_capture_and_say_so():
+    from tactcal.estimators.capture import Capture
+    from tactcal.perception.taxel_health import FaultyTaxel
+
+    sp = load_sensor("myrmex16")
+    capture = Capture(sp)
+    capture.begin("ep2")
+    dead = FaultyTaxel(8, 8, "dead", 0.0, 100)
+    x, y = capture.faulty_xy([dead])[0]
+    for k in range(20):
+        near = k % 2 == 0
+        capture.observe(0.01 * k, np.eye(4), _contact(x if near else x + 0.02, y))
+    assert len(capture.dataset()) == 20
+    warnings = capture.exclude_faulty([dead])
+    assert len(capture.dataset()) == 10 and "the 10 contact samples" in warnings[0]
+    assert capture.exclude_faulty([]) == [] and len(capture.dataset()) == 20
+
+
+def test_the_observation_path_fills_the_capture_before_the_estimators_see_a_sample():
+    from tactcal.estimators.capture import Capture
+    from tactcal.perception.observation import Observer
+
+    sp = load_sensor("myrmex16")
+    capture = Capture(sp)
+    seen = []
+
+    class Sink:
+        def begin(self, phase) -> None:
+            seen.append(("begin", capture.phase))
+
+        def observe(self, t, g_T_e, contact, q=None) -> None:
+            seen.append(("observe", capture.samples))
+
+        def end(self) -> dict:
+            seen.append(("end", capture.phase))
+            return {"ended": True}
+
+    obs = Observer(sp, Sink(), capture)
+    obs.begin("ep1")
+    obs.observe(0.0, np.eye(4), None, _contact(0.0, 0.0))
+    obs.observe(0.004, np.eye(4), None, _contact(0.0, 0.0))
+    assert obs.end() == {"ended": True}
+    assert seen == [("begin", "ep1"), ("observe", 1), ("observe", 2), ("end", "ep1")]
+    assert capture.phase == ""
