@@ -87,11 +87,11 @@ class CalibrationEstimator:
     the capture took the same sample (the observation path keeps that order)."""
 
     def __init__(self, sensor: SensorProfile, params: EstimatorParams, teach: TeachInParams,
-                 explore: ExploreParams | None = None, capture: Capture | None = None) -> None:
+                 explore: ExploreParams | None = None, *, capture: Capture) -> None:
         self.sensor = sensor
         self.p = params
         self.teach = teach
-        self.capture = capture if capture is not None else Capture(sensor)
+        self.capture = capture  # filled by the observation path, read here
         # what the contacts so far pin: the procedure's stop rules read it
         self.information = InformationMonitor((explore or ExploreParams()).correlation_s,
                                               sensor.pitch_m)

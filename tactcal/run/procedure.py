@@ -83,7 +83,7 @@ class Calibration(TickLoop):
                  arm: ArmModel | None = None) -> None:
         self.capture = Capture(sensor_profile)
         self.est = CalibrationEstimator(sensor_profile, procedure.estimators, procedure.teach_in,
-                                        procedure.explore, self.capture)
+                                        procedure.explore, capture=self.capture)
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self.est,
                          recorder=recorder, reporter=reporter, arm=arm, capture=self.capture)
 

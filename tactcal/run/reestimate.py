@@ -51,7 +51,7 @@ def reestimate(path: Path, rp: RobotProfile, sp: SensorProfile, pp: ProcedurePro
                          f"not '{rp.name}': pass --robot-profile {meta['robot']['name']}")
     arm = ArmModel(rp)
     capture = Capture(sp)
-    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in, pp.explore, capture)
+    est = CalibrationEstimator(sp, pp.estimators, pp.teach_in, pp.explore, capture=capture)
     observer = Observer(sp, est, capture)
     open_phase = False
     fault = ""  # why the recorded run stopped, if it did
