@@ -355,7 +355,7 @@ class ExploreParams(_Strict):
     settle_tolerance: float = Field(0.15, gt=0.0, le=0.5)
     settle_steady_s: float = Field(0.1, ge=0.0, le=5.0)
     # the retreat backs the pad 2 cm off the tip at this speed (the paper's: 0.01 m/s)
-    retreat_speed_m_s: float = Field(0.02, gt=0.0, le=0.05)
+    retreat_speed_m_s: float = Field(0.04, gt=0.0, le=0.05)
 
 
 class VerifyParams(_Strict):

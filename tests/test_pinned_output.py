@@ -9,7 +9,8 @@ commit. They last moved with the batch fit's taxel pitch and the delay fitted in
 (cd714cc, da7bd0e: the frame's digits), the plain-loop IK step (9608b1a: the online
 estimate's last digits) and the grasp test's candidate splits (c2f7e5a: the quality's
 consistency figures) and active exploration (the run's motions chosen by what they teach: every
-digit); the device families and the stage folders left them as they were.
+digit) and the retreat covering its whole distance (the answers' robot time; the frame as it
+was); the device families and the stage folders left them as they were.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ import yaml
 
 FRAME = "0f058be47af03f3e84a111938af6b47cad431c783715bdc740782e1637a662ed"
 QUALITY = "4f76ffcd059356cbfa74cfeb023b14c4218bb370bf7b819ca7a13def909ac423"
-SIM_JSON = "3377168a68c3f38555cafabfd4b26b18a07c62908a84aaa58bfb4d40b8ae24e8"
-REPLAY_JSON = "e002d04951511e007984c2f7be108a2c50cf97877ed45a568435c84f0b2680da"
+SIM_JSON = "6f6b7980380080c30e8a2a2f7223759e76a44211973a4c1b64d152f58329f8cf"
+REPLAY_JSON = "322c1a27cef3ea7a92d271de8caa052f725c279b34c17348c4d5a3e66c9badb2"
 # what differs from one run to the next, or with the machine's paths
 UNSTABLE = {"wall_time_s", "output", "recording", "replay", "tactcal_version"}
 

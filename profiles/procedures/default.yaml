@@ -55,7 +55,7 @@ explore:                   # when a primitive has seen enough (tactcal/estimator
   steer_angle_rad: 0.02    # EP1 ends once it gives the angle about the normal this well
   settle_tolerance: 0.15   # settle ends once the force is this close to f_des (share) ...
   settle_steady_s: 0.1     # ... for this long
-  retreat_speed_m_s: 0.02  # the retreat's speed off the tip (2 cm)
+  retreat_speed_m_s: 0.04  # the retreat's speed off the tip (2 cm: 0.8 s with its ramps)
 verify:                    # tactcal verify (docs/verify.md)
   pivot_angle_rad: 0.2     # each pivot turns the tool by +- this about the contact point
   pivot_quarter_s: 1.0     # 0 -> +a, +a -> 0, 0 -> -a, -a -> 0: each at least this long

@@ -426,18 +426,20 @@ class ActiveEP3(Primitive):
 
 
 class Retreat(Primitive):
-    """Back the pad off the tip along the normal."""
+    """Back the pad ``distance_m`` off the tip along the normal (the speed ramps up and down
+    over ``RAMP_S``: the retreat lasts that much longer than ``distance_m / speed_m_s``)."""
 
     name = Phase.RETREAT
     needs_contact = False
+    RAMP_S = 0.3
 
     def __init__(self, distance_m: float = 0.02, speed_m_s: float = 0.01) -> None:
-        self.duration = distance_m / speed_m_s
+        self.duration = distance_m / speed_m_s + self.RAMP_S
         self.speed = speed_m_s
         self.max_s = self.duration + 1.0
 
     def step(self, k: Tick) -> ServoGoal | None:
         if k.t >= self.duration:
             return None
-        ramp = min(1.0, k.t / 0.3, (self.duration - k.t) / 0.3)
+        ramp = min(1.0, k.t / self.RAMP_S, (self.duration - k.t) / self.RAMP_S)
         return ServoGoal(force=False, v_n=-self.speed * max(ramp, 0.0))
