@@ -282,9 +282,7 @@ def _pivot_figure(result, filt: int) -> Figure:
             if per > 0:
                 ax.axvspan(i * per, (i + 1) * per, alpha=0.05 + 0.05 * (i % 2), color="tab:purple")
                 ax.text((i + 0.5) * per, 0, f"about {name}", ha="center", va="bottom", fontsize=8)
-    limit = _limit(result, "pivot drift")
-    if limit is not None:
-        ax.axhline(limit, color="tab:red", ls="--", lw=1, label="limit")
+    _draw_limit(ax, result, "pivot drift")
     ax.set_xlabel("time in the test (s)")
     ax.set_ylabel("drift (mm)")
     ax.grid(True, alpha=0.3)
@@ -292,11 +290,12 @@ def _pivot_figure(result, filt: int) -> Figure:
     return fig
 
 
-def _limit(result, name: str) -> float | None:
-    for c in result.checks:
-        if c.name == name:
-            return c.limit
-    return None
+def _draw_limit(ax, result, name: str) -> bool:
+    """The limit of the result's check ``name`` as a dashed red line; False if it has none."""
+    limit = next((c.limit for c in result.checks if c.name == name), None)
+    if limit is not None:
+        ax.axhline(limit, color="tab:red", ls="--", lw=1, label="limit")
+    return limit is not None
 
 
 def _tracking_figure(result) -> Figure:
@@ -310,9 +309,7 @@ def _tracking_figure(result) -> Figure:
         labels = [f"{i + 1}\n{s['length_mm']:.0f} mm" for i, s in enumerate(sides)]
         ax.bar(range(len(e)), e, color="tab:green")
         ax.set_xticks(range(len(e)), labels, fontsize=8)
-    limit = _limit(result, "tracking error")
-    if limit is not None:
-        ax.axhline(limit, color="tab:red", ls="--", lw=1, label="limit")
+    if _draw_limit(ax, result, "tracking error"):
         ax.legend(fontsize=8)
     ax.set_xlabel("side (and its length)")
     ax.set_ylabel("error (mm)")
@@ -341,9 +338,7 @@ def _chain_figure(result, filt: int) -> Figure:
         cut = np.flatnonzero(ph[1:] != ph[:-1])
         for i in cut:
             ax.axvline(t[i + 1], color="gray", lw=0.8, ls=":")
-    limit = _limit(result, "chain error")
-    if limit is not None:
-        ax.axhline(limit, color="tab:red", ls="--", lw=1, label="limit")
+    _draw_limit(ax, result, "chain error")
     ax.set_xlabel("time (s): pivot test, then tracking test")
     ax.set_ylabel("mm")
     ax.grid(True, alpha=0.3)
