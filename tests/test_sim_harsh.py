@@ -15,7 +15,7 @@ from tactcal.perception.tactile import load_from_reading
 from tactcal.profile import KinematicAccuracy, ObjectParams
 from tactcal.sim.arm_errors import KinematicErrors, TrueArm, no_errors
 from tactcal.sim.foam import Foam, FoamParams
-from tactcal.sim.grasp import Grasp, SlipPlan, draw_slip
+from tactcal.sim.grasp import SLIP_FROM_S, SLIP_UNTIL_S, Grasp, SlipPlan, draw_slip
 from tactcal.sim.harsh import SHARP_TIP_RADIUS_M, describe
 from tactcal.sim.world import SimWorld
 
@@ -193,7 +193,11 @@ def test_slips_are_drawn_with_their_probability_and_sizes():
     slipping = [p for p in plans if p.kind != "none"]
     assert 70 < len(slipping) < 130
     assert {p.kind for p in slipping} == {"step", "creep", "step+creep"}
-    assert all(0.05e-3 <= p.size_m <= 1e-3 and 3 <= p.time_s <= 85 for p in slipping)
+    assert all(0.05e-3 <= p.size_m <= 1e-3 for p in slipping)
+    # over a run's contact, every part of it: teach-in's touch to EP2's end (about 20 s now)
+    times = np.array([p.time_s for p in slipping])
+    assert SLIP_FROM_S <= times.min() < SLIP_FROM_S + 2 and SLIP_UNTIL_S - 2 < times.max() <= SLIP_UNTIL_S
+    assert 0.3 < np.mean(times < 0.5 * (SLIP_FROM_S + SLIP_UNTIL_S)) < 0.7
     assert all(0 < p.rotation_rad <= p.size_m / 0.2 + 1e-12 for p in slipping)
     anywhere = sum(p.anywhere for p in slipping)  # half give way in any phase, rolls included
     assert 0.3 * len(slipping) < anywhere < 0.7 * len(slipping)

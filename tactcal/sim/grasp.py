@@ -24,6 +24,11 @@ from tactcal.frames import exp_so3, make_T
 SLIP_PROBABILITY = 0.5  # of a seed's harsh world having a slipping grasp
 SLIDING_M_S = 0.002  # the contact moves over the pad faster than this: friction is up
 LOADED_N = 0.3  # ... and presses at least this hard
+# The contact of the harsh world's median run (bench accuracy --sim-noise harsh, 20 seeds):
+# teach-in touches at 1.7 s; settle 0.2, EP1 1.0, goto 0.7, EP3 17.0 and EP2 1.0 s after it.
+# A slip drawn in this span finds the tool pressed in whichever phase runs then.
+SLIP_FROM_S = 1.7
+SLIP_UNTIL_S = 21.6
 
 
 @dataclass(frozen=True)
@@ -52,8 +57,8 @@ class SlipPlan:
 
 def draw_slip(rng: np.random.Generator, probability: float = SLIP_PROBABILITY) -> SlipPlan:
     """Half the seeds slip: 0.05-1 mm (log-uniform), a rotation of size / (0.2-1 m), from a time
-    between 3 s and 85 s (the default procedure's whole run, teach-in aside), as a step, a
-    creep (0.1-1 mm/s per newton) or both; half of those under load in any phase."""
+    drawn uniformly over a typical run's contact (:data:`SLIP_FROM_S` to :data:`SLIP_UNTIL_S`),
+    as a step, a creep (0.1-1 mm/s per newton) or both; half of those under load in any phase."""
     draws = rng.uniform(size=8)  # one fixed-size draw: the plan does not shift other streams
     if draws[0] >= probability:
         return SlipPlan("none")
@@ -61,7 +66,7 @@ def draw_slip(rng: np.random.Generator, probability: float = SLIP_PROBABILITY) -
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     return SlipPlan(kind=("step", "creep", "step+creep")[int(draws[2] * 3) % 3],
-                    time_s=float(3.0 + 82.0 * draws[3]), size_m=size,
+                    time_s=float(SLIP_FROM_S + (SLIP_UNTIL_S - SLIP_FROM_S) * draws[3]), size_m=size,
                     rotation_rad=float(size / (0.2 + 0.8 * draws[4])),
                     axis_s=(float(axis[0]), float(axis[1]), float(axis[2])),
                     creep_m_s_per_n=float((0.1 + 0.9 * draws[5]) * 1e-3),
