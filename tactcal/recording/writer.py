@@ -202,8 +202,10 @@ class McapRecorder:
                  compression: str = "zstd", robot: RobotProfile | None = None,
                  tool: ToolFrame | None = None, pad: PadBox | None = None,
                  live: LiveView | None = None) -> None:
-        from mcap.writer import CompressionType, Writer
+        from mcap.writer import CompressionType
         from mcap.writer import __version__ as mcap_version
+
+        from tactcal.recording.mcap_packed import PackedWriter
 
         target = Path(path)
         # frame ids are links of the robot's URDF: its root, the flange, tactile_tool
@@ -253,7 +255,7 @@ class McapRecorder:
         self.failure: str | None = None
         self.lost = False
         self.n_ticks = 0
-        self._writer = Writer(self._fh, chunk_size=_CHUNK_CAP, compression={
+        self._writer = PackedWriter(self._fh, chunk_size=_CHUNK_CAP, compression={
             "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
             "none": CompressionType.NONE}[compression])
         self._writer.start(profile="ros2", library=f"tactcal/{__version__} mcap-python/{mcap_version}")
