@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 class SimRobot:
     """The simulated arm, one cycle per ``read``."""
 
+    paced_by_run = True  # its clock is the world's, stepped by read()
+
     def __init__(self, world: SimWorld, profile, cycle_s: float) -> None:
         self.world = world
         self.cycle_s = cycle_s

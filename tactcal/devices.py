@@ -163,6 +163,15 @@ class WatchesStops(Protocol):
 
 
 @runtime_checkable
+class PacedByRun(Protocol):
+    """A robot whose clock moves only when the run reads it (the in-process simulation): a
+    pause of the run misses no cycle of it, so a run may start before the kernels it needs
+    only later are compiled (:mod:`tactcal.warmup`)."""
+
+    paced_by_run: bool
+
+
+@runtime_checkable
 class Describes(Protocol):
     """A device that can say what it is (version, serial number, configuration)."""
 

@@ -8,11 +8,11 @@ can write, else kernels are compiled in memory on each run. Nothing is compiled 
 
 A fresh install has an empty cache, and compiling the control loops' kernels takes seconds
 of one core. :func:`compile_in_background` starts part of that in a child process (``python
--m tactcal.warmup signals``) at the command line's start, while this process imports, loads
-its profiles and compiles the rest itself on the other core; :func:`wait_for_background` is
-where a loop's warm-up (:mod:`tactcal.warmup`) then waits for the child and loads its results
-from the cache. Marker files beside the cache say which parts are there already, so a later
-run starts no child.
+-m tactcal.warmup sensing online``) at the command line's start, while this process imports,
+loads its profiles and compiles the rest itself on the other core; :func:`wait_for_background`
+is where a loop's warm-up (:mod:`tactcal.warmup`) then waits for the parts it needs and loads
+them from the cache. The child marks each part in a file beside the cache when it is done
+(the parent waits for the marks, not for the child's end), so a later run starts no child.
 """
 
 from __future__ import annotations
@@ -22,14 +22,16 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 _cache: bool | None = None
 _children: list[subprocess.Popen] = []
-# the parts python -m tactcal.warmup compiles in a child each; the warm-up compiles the others
-# (tactcal.warmup.PARTS) in the command's own process meanwhile: two cores, both busy
-BACKGROUND_PARTS = ("signals",)
+# the parts python -m tactcal.warmup compiles in one child, in this order; the warm-up compiles
+# the others (tactcal.warmup.PARTS) in the command's own process meanwhile: two cores, both busy
+BACKGROUND_PARTS = ("sensing", "online")
+_POLL_S = 0.01  # how often a waiting parent looks for the child's marks
 # the sources of the loop kernels: a change to any of them makes the marker another
 KERNEL_SOURCES = ("jit.py", "warmup.py", "kinematics.py", "perception/pairing.py",
                   "perception/tactile.py", "perception/taxel_health.py", "estimators/signals.py")
@@ -141,35 +143,52 @@ def start_for(argv: list[str]) -> None:
 
 
 def compile_in_background() -> None:
-    """Start compiling the loop kernels in child processes when the cache lacks them; no
-    cache (compiled in memory) or a cache that has them: nothing."""
+    """Start compiling the loop kernels the cache lacks in a child process; no cache
+    (compiled in memory) or a cache that has them: nothing."""
     if _children or os.environ.get("TACTCAL_NO_BACKGROUND_COMPILE"):
         return
     root = _choose_cache()
     if root is None:
         return
-    for part in _missing(root):
-        try:
-            child = subprocess.Popen([sys.executable, "-m", "tactcal.warmup", part],
-                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL,
-                                     env={**dict.fromkeys(_CHILD_BLAS, "1"), **os.environ})
-        except OSError:  # no process to be had: this one compiles them itself, later
-            return
-        _children.append(child)
+    missing = _missing(root)
+    if not missing:
+        return
+    try:
+        child = subprocess.Popen([sys.executable, "-m", "tactcal.warmup", *missing],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL,
+                                 env={**dict.fromkeys(_CHILD_BLAS, "1"), **os.environ})
+    except OSError:  # no process to be had: this one compiles them itself, later
+        return
+    _children.append(child)
     atexit.register(_end_children)
 
 
-def wait_for_background(timeout_s: float = BACKGROUND_TIMEOUT_S) -> None:
-    """Wait for the background compile (if any); its kernels then load from the cache. One
-    that fails or hangs is ended, and this process compiles what it needs itself."""
-    while _children:
-        child = _children.pop()
-        try:
-            child.wait(timeout_s)
+def wait_for_background(parts: tuple[str, ...] = BACKGROUND_PARTS,
+                        timeout_s: float = BACKGROUND_TIMEOUT_S) -> None:
+    """Wait until the background compile has marked ``parts`` (or has ended); their kernels
+    then load from the cache. A child that fails or hangs is ended, and this process compiles
+    what it needs itself."""
+    if not _children:
+        return
+    root = _choose_cache()
+    marks = [_marker(root, p) for p in parts if p in BACKGROUND_PARTS] if root else []
+    child = _children[0]
+    deadline = time.monotonic() + timeout_s
+    while child.poll() is None and not all(m.exists() for m in marks):
+        if time.monotonic() > deadline:
+            child.kill()
+            child.wait()
+            break
+        time.sleep(_POLL_S)
+    if child.poll() is None and root and not _missing(root):
+        try:  # every part marked: the child is on its way out
+            child.wait(5.0)
         except subprocess.TimeoutExpired:
             child.kill()
             child.wait()
+    if child.poll() is not None:  # ended: whatever it did not mark, this process compiles
+        _children.clear()
 
 
 def _end_children() -> None:

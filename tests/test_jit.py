@@ -43,38 +43,64 @@ COUNT_MISSES = """
 from numba.core.registry import CPUDispatcher
 import importlib
 misses = 0
-for name in {modules!r}:
-    for v in vars(importlib.import_module(name)).values():
-        if isinstance(v, CPUDispatcher):
-            misses += sum(v.stats.cache_misses.values())
+for ref in {kernels!r}:
+    module, name = ref.rsplit(".", 1)
+    misses += sum(getattr(importlib.import_module(module), name).stats.cache_misses.values())
 print(misses)
 """
 
-
-# the modules of the part a child compiles (jit.BACKGROUND_PARTS: "signals")
-BACKGROUND_MODULES = ["tactcal.estimators.signals", "tactcal.perception.tactile"]
+# the kernels of the parts the child compiles (jit.BACKGROUND_PARTS: "sensing", "online")
+BACKGROUND_KERNELS = ["tactcal.kinematics._bound", "tactcal.perception.tactile._region_features",
+                      "tactcal.estimators.signals._flange_velocity",
+                      "tactcal.estimators.signals._contact_velocity"]
 
 
 def test_a_fresh_cache_is_filled_in_the_background(tmp_path: Path) -> None:
-    """No marker: a child compiles its part's kernels into the cache while the warm-up
+    """No marker: one child compiles its parts' kernels into the cache while the warm-up
     compiles the rest, then loads the child's from there (no cache miss); the markers then
     stop a second start."""
-    assert jit.BACKGROUND_PARTS == ("signals",)
+    assert jit.BACKGROUND_PARTS == ("sensing", "online")
     got = _fresh("from tactcal import jit\n"
                  "assert not jit.kernels_cached()\n"
                  "jit.compile_in_background()\n"
                  "print(len(jit._children))\n"
                  "from tactcal.warmup import warm_up\n"
-                 "warm_up()\n" + COUNT_MISSES.format(modules=BACKGROUND_MODULES), tmp_path)
+                 "warm_up()\n" + COUNT_MISSES.format(kernels=BACKGROUND_KERNELS), tmp_path)
     children, misses = got.splitlines()
-    assert int(children) == len(jit.BACKGROUND_PARTS) and int(misses) == 0
+    assert int(children) == 1 and int(misses) == 0
     assert _fresh("from tactcal import jit\njit.compile_in_background()\n"
                   "print(jit.kernels_cached(), len(jit._children))", tmp_path) == "True 0"
 
 
-def test_a_child_marks_its_part_so_no_command_needs_a_loop_for_it(tmp_path: Path) -> None:
-    """A command that runs no loop (no warm-up of its own) still fills the cache once: each
-    child marks its part when done, and only missing parts start again."""
+def test_a_run_paced_by_its_robot_starts_before_the_online_kernels(tmp_path: Path) -> None:
+    """warm_up(later=True) waits for the child's first part only and leaves the online
+    estimators' kernels alone; their first call waits for the child's second part and loads it
+    from the cache (no miss). A robot that keeps its own time is not paced by the run."""
+    online = BACKGROUND_KERNELS[2:]
+    got = _fresh("from tactcal import jit\n"
+                 "jit.compile_in_background()\n"
+                 "from tactcal.warmup import warm_up\n"
+                 "from tactcal.estimators import signals\n"
+                 "warm_up(later=True)\n"
+                 "print(len(signals._flange_velocity.signatures))\n"
+                 "import numpy as np\n"
+                 "t = np.arange(9) * 0.004\n"
+                 "signals.flange_velocity(t, np.zeros((9, 3)), np.tile(np.eye(3), (9, 1, 1)), 4, 2)\n"
+                 "print(len(signals._flange_velocity.signatures),"
+                 " len(signals._contact_velocity.signatures))\n"
+                 + COUNT_MISSES.format(kernels=online), tmp_path)
+    assert got.splitlines() == ["0", "1 1", "0"]
+    from drivers.fri.driver import FriRobot
+    from drivers.sim import SimRobot
+    from tactcal.devices import PacedByRun
+
+    assert SimRobot.paced_by_run and not hasattr(FriRobot, "paced_by_run")
+    assert isinstance(SimRobot.__new__(SimRobot), PacedByRun)
+
+
+def test_a_child_marks_its_parts_so_no_command_needs_a_loop_for_them(tmp_path: Path) -> None:
+    """A command that runs no loop (no warm-up of its own) still fills the cache once: the
+    child marks each part when done, and only missing parts start again."""
     got = _fresh("from tactcal import jit\n"
                  "jit.compile_in_background()\n"
                  "jit.wait_for_background()\n"

@@ -207,7 +207,7 @@ class FeatureExtractor:
         self._newton_per_unit = float(profile.newton_per_unit)
         self._min_force = float(profile.min_contact_force_n)
         self._shape = shape
-        jit.wait_for_background()  # a fresh install's compile in progress: its result
+        jit.wait_for_background(("sensing",))  # a fresh install's compile: its result
         self(np.zeros(shape))  # compile (or load the cache) now, not in a loop
 
     def __call__(self, pressure: np.ndarray) -> Contact:

@@ -29,6 +29,7 @@ from tactcal.devices import (
     ComparesForce,
     ControlMode,
     HasBaseline,
+    PacedByRun,
     Robot,
     RobotState,
     TactileFrame,
@@ -97,7 +98,9 @@ class TickLoop:
         self.sp = sensor_profile
         self.pp = procedure
         self.arm = arm or ArmModel(robot_profile)
-        warm_up()  # compiled kernels now, not in the first cycle that needs them
+        # compiled kernels now, not in the first cycle that needs them; a robot that waits
+        # for the run lets the online estimators' be compiled meanwhile (tactcal.warmup)
+        warm_up(later=isinstance(robot, PacedByRun) and bool(robot.paced_by_run))
         self.observer = Observer(sensor_profile, sink)
         self.servo = TactileServo(self.arm, robot_profile, procedure.servo,
                                   sensor_profile.compliance_m_per_n)

@@ -110,7 +110,9 @@ class SimWorld:
                  noise: str = "realistic", true_tool: np.ndarray | None = None,
                  tip: ObjectParams | None = None) -> None:
         """``tip``: the procedure profile's object (the harsh world draws its radius from it)."""
-        warm_up()  # the simulated person's IK is compiled: not in the first step that needs it
+        # the simulated person's IK is compiled, not in the first step that needs it; the
+        # world needs no online estimator
+        warm_up(later=True)
         self.lock = threading.RLock()
         self.noise_name = noise
         self.noise = noise_model(noise)
