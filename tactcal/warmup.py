@@ -26,7 +26,7 @@ _done: set[str] = set()
 
 
 def _control() -> None:
-    from tactcal.kinematics import dls_velocity
+    from tactcal.kinematics import JointLimits, bound_command, dls_velocity
     from tactcal.perception.pairing import interpolate
     from tactcal.perception.taxel_health import warm_health
 
@@ -34,16 +34,14 @@ def _control() -> None:
     q = np.zeros(7)
     dls_velocity(J, q, np.zeros(6))
     dls_velocity(J, q, np.zeros(6), q_rest=q)
+    bound_command(q, q, q, 0.004, JointLimits(q - 1.0, q + 1.0, 1.0, 1.0))
     interpolate(0.0, np.eye(4), 0.004, np.eye(4), 0.002)
     warm_health()  # the observer's, made before the loop: here while the child compiles
 
 
 def _sensing() -> None:
-    from tactcal.kinematics import JointLimits, bound_command
     from tactcal.perception.tactile import warm_features
 
-    q = np.zeros(7)
-    bound_command(q, q, q, 0.004, JointLimits(q - 1.0, q + 1.0, 1.0, 1.0))
     warm_features()
 
 

@@ -50,7 +50,7 @@ print(misses)
 """
 
 # the kernels of the parts the child compiles (jit.BACKGROUND_PARTS: "sensing", "online")
-BACKGROUND_KERNELS = ["tactcal.kinematics._bound", "tactcal.perception.tactile._region_features",
+BACKGROUND_KERNELS = ["tactcal.perception.tactile._region_features",
                       "tactcal.estimators.signals._flange_velocity",
                       "tactcal.estimators.signals._contact_velocity"]
 
@@ -76,7 +76,7 @@ def test_a_run_paced_by_its_robot_starts_before_the_online_kernels(tmp_path: Pat
     """warm_up(later=True) waits for the child's first part only and leaves the online
     estimators' kernels alone; their first call waits for the child's second part and loads it
     from the cache (no miss). A robot that keeps its own time is not paced by the run."""
-    online = BACKGROUND_KERNELS[2:]
+    online = BACKGROUND_KERNELS[1:]
     got = _fresh("from tactcal import jit\n"
                  "jit.compile_in_background()\n"
                  "from tactcal.warmup import warm_up\n"

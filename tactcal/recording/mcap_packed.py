@@ -6,13 +6,14 @@ calibration's 58 000 messages that is about half of the writer thread's time, an
 thread holds the interpreter lock the control loop needs. :class:`PackedWriter` writes the
 same records with one pack each, so the file is byte for byte what the library writes.
 
-It keeps the library's own statistics and chunk builder (attributes of its Writer, mcap 1.x);
-a Writer without them (another version) or without chunking writes through the library's
-own ``add_message``.
+It keeps the library's own statistics and chunk builder (attributes of its Writer and the
+chunk builder's buffer, mcap 1.x); a Writer without them (another version) or without
+chunking writes through the library's own ``add_message``.
 """
 
 from __future__ import annotations
 
+import io
 import struct
 
 from mcap._chunk_builder import ChunkBuilder
@@ -23,6 +24,7 @@ from mcap.writer import Writer
 
 # a message record: opcode, content length, then channel id, sequence, log and publish time
 _MESSAGE = struct.Struct("<BQHIQQ")
+_OP_MESSAGE = int(Opcode.MESSAGE)
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
 _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, content length, channel id, entries' length
 
@@ -42,22 +44,24 @@ class PackedWriter(Writer):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         stats = getattr(self, "_Writer__statistics", None)
-        chunks = getattr(self, "_Writer__chunk_builder", None)
-        finish = getattr(self, "_Writer__maybe_finalize_chunk", None)
-        known = (isinstance(chunks, ChunkBuilder) and callable(finish)
-                 and isinstance(getattr(chunks, "record_writer", None), RecordBuilder)
-                 and isinstance(getattr(chunks, "message_indices", None), dict)
+        chunk = getattr(self, "_Writer__chunk_builder", None)
+        finalize = getattr(self, "_Writer__finalize_chunk", None)
+        size = getattr(self, "_Writer__chunk_size", None)
+        known = (isinstance(chunk, ChunkBuilder) and callable(finalize) and isinstance(size, int)
+                 and isinstance(getattr(chunk, "record_writer", None), RecordBuilder)
+                 and isinstance(getattr(chunk.record_writer, "_buffer", None), io.BytesIO)
+                 and isinstance(getattr(chunk, "message_indices", None), dict)
                  and all(hasattr(stats, a) for a in ("message_count", "message_start_time",
                                                      "message_end_time",
                                                      "channel_message_counts")))
-        self._packed = (stats, chunks, finish) if known else None
+        self._packed = (stats, chunk, finalize, size) if known else None
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:
         if self._packed is None:
             super().add_message(channel_id, log_time, data, publish_time, sequence)
             return
-        stats, chunk, finish = self._packed
+        stats, chunk, finalize, size = self._packed
         # the library's bookkeeping, in its order (Writer.add_message, ChunkBuilder.add_message)
         if stats.message_count == 0:
             stats.message_start_time = log_time
@@ -74,10 +78,11 @@ class PackedWriter(Writer):
         index = chunk.message_indices.get(channel_id)
         if index is None:
             index = chunk.message_indices[channel_id] = _PackedIndex(channel_id, [])
-        out = chunk.record_writer  # a new buffer after each chunk: looked up every time
-        index.records.append((log_time, out.count))
+        out = chunk.record_writer._buffer  # a new one after each chunk: looked up every time
+        index.records.append((log_time, out.tell()))
         chunk.num_messages += 1
-        out.write(_MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id,
+        out.write(_MESSAGE.pack(_OP_MESSAGE, _MESSAGE_FIELDS + len(data), channel_id,
                                 sequence, log_time, publish_time))
         out.write(data)
-        finish()
+        if out.tell() > size:  # the chunk is full (Writer.__maybe_finalize_chunk)
+            finalize()
