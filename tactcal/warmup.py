@@ -16,7 +16,10 @@ run on a robot that keeps its own time has them all before its first cycle.
 
 from __future__ import annotations
 
+import gc
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -70,6 +73,22 @@ def _load(name: str) -> None:
         raise
 
 
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """numba's compiler makes a great many short-lived objects, and with the cyclic collector
+    on, its full passes walk the whole heap each time (about a second of a fresh install's
+    first run). Paused while kernels compile or load; what is alive then (the modules, the
+    kernels) is frozen afterwards, so the run's collections skip it."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+            gc.freeze()
+
+
 def warm_up(later: bool = False) -> None:
     """Compile or load the loop kernels once per process (cheap after the first call).
     ``later``: without the :data:`LATER` parts (a run paced by its robot; :func:`ensure`
@@ -77,6 +96,11 @@ def warm_up(later: bool = False) -> None:
     wanted = [n for n in PARTS if not (later and n in LATER) and n not in _done]
     if not wanted:
         return
+    with _collector_paused():
+        _warm(wanted)
+
+
+def _warm(wanted: list[str]) -> None:
     for name in wanted:  # ours first, while the child compiles the others
         if name not in jit.BACKGROUND_PARTS:
             _load(name)
@@ -92,12 +116,14 @@ def ensure(name: str) -> None:
     :func:`warm_up` may leave for later is first needed."""
     if name in _done:
         return
-    jit.wait_for_background((name,))
-    _load(name)
+    with _collector_paused():
+        jit.wait_for_background((name,))
+        _load(name)
     jit.mark_cached((name,))
 
 
 if __name__ == "__main__":  # a background compile: fill the cache part by part, say so, exit
+    gc.disable()  # a process that lives for the compile alone: its garbage goes with it
     for part in sys.argv[1:]:
         _load(part)
         jit.mark_cached((part,))
