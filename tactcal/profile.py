@@ -257,7 +257,7 @@ class TeachInParams(_Strict):
 
 
 class EP1Params(_Strict):
-    speed_m_s: float = Field(0.01, gt=0.0, le=0.05)
+    speed_m_s: float = Field(0.02, gt=0.0, le=0.05)
     border_m: float = Field(0.012, ge=0.0, le=0.05, description="stop this far inside the "
                             "pad's edge")
     max_travel_m: float = Field(0.06, gt=0.0, le=0.2)  # beyond any pad: the tip slid off it
@@ -342,8 +342,20 @@ class ExploreParams(_Strict):
     # successive contact samples share their error (a centroid bias lasts while the contact
     # stays on a taxel): one sample per this time counts as independent
     correlation_s: float = Field(0.5, gt=0.0, le=10.0)
-    ep2_min_goals: int = Field(5, ge=1, le=MAX_GOALS,
+    ep2_min_goals: int = Field(1, ge=1, le=MAX_GOALS,
                                description="EP2 reaches at least this many goals")
+    # active exploration (tactcal/exploration.py): EP3 chooses each roll and each slide of the
+    # contact by the information it adds per second; off: EP3 rolls x y z in passes
+    active: bool = True
+    # EP1 ends once its trajectory gives the angle about the normal to this 1-sigma: enough
+    # to steer what follows (the slides pin the rotation themselves)
+    steer_angle_rad: float = Field(0.02, gt=0.0, le=0.2)
+    # settle ends once the force is within this share of f_des for settle_steady_s (at the
+    # latest after servo.settle_s)
+    settle_tolerance: float = Field(0.15, gt=0.0, le=0.5)
+    settle_steady_s: float = Field(0.1, ge=0.0, le=5.0)
+    # the retreat backs the pad 2 cm off the tip at this speed (the paper's: 0.01 m/s)
+    retreat_speed_m_s: float = Field(0.02, gt=0.0, le=0.05)
 
 
 class VerifyParams(_Strict):
@@ -469,6 +481,18 @@ class ProcedureProfile(_Strict):
 
 _KINDS = {"robot": ("robots", RobotProfile), "sensor": ("sensors", SensorProfile),
           "procedure": ("procedures", ProcedureProfile)}
+
+
+def joint_speed_bound(robot: RobotProfile) -> float:
+    """The joints' speed a planned motion keeps to: the profile's, or a device family section's
+    ``joint_speed_bound_rad_s`` where tighter (a controller's reduced-speed mode, whose driver
+    holds every command to it)."""
+    bound = robot.max_joint_velocity_rad_s
+    for name in type(robot).model_fields:
+        own = getattr(getattr(robot, name), "joint_speed_bound_rad_s", None)
+        if isinstance(own, float):
+            bound = min(bound, own)
+    return bound
 
 
 @functools.cache
@@ -757,7 +781,8 @@ def check_together(robot: RobotProfile, sensor: SensorProfile,
                            f"is above the arm's max_angular_speed_rad_s "
                            f"{robot.max_angular_speed_rad_s:g}")
     for key, v in (("ep1.speed_m_s", procedure.ep1.speed_m_s),
-                   ("ep2.speed_m_s", procedure.ep2.speed_m_s)):
+                   ("ep2.speed_m_s", procedure.ep2.speed_m_s),
+                   ("explore.retreat_speed_m_s", procedure.explore.retreat_speed_m_s)):
         if v > robot.max_linear_speed_m_s:
             raise ProfileError(f"{arm}: {key}: {v:g} m/s is above the arm's "
                                f"max_linear_speed_m_s {robot.max_linear_speed_m_s:g}")
