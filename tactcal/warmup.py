@@ -76,9 +76,9 @@ def _load(name: str) -> None:
 @contextmanager
 def _collector_paused() -> Iterator[None]:
     """numba's compiler makes a great many short-lived objects, and with the cyclic collector
-    on, its full passes walk the whole heap each time (about a second of a fresh install's
-    first run). Paused while kernels compile or load; what is alive then (the modules, the
-    kernels) is frozen afterwards, so the run's collections skip it."""
+    on, its full passes walk the whole heap again and again (about a second of a fresh
+    install's first run). Paused while kernels compile or load, on again after (not frozen:
+    that would make the collector's full passes more frequent in a long-lived process)."""
     was = gc.isenabled()
     gc.disable()
     try:
@@ -86,7 +86,6 @@ def _collector_paused() -> Iterator[None]:
     finally:
         if was:
             gc.enable()
-            gc.freeze()
 
 
 def warm_up(later: bool = False) -> None:

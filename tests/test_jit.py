@@ -160,15 +160,15 @@ def test_every_kernel_source_the_cache_marker_names_exists() -> None:
 
 
 def test_the_collector_is_paused_for_the_compile_and_back_after() -> None:
-    """Paused while the kernels compile (numba's garbage is walked once, not per pass), on
-    again afterwards, with what was alive then frozen out of the run's collections."""
+    """Paused while the kernels compile (numba's garbage is not walked pass after pass), on
+    again afterwards, and nothing frozen (that would change the collector for the run)."""
     got = _fresh("import gc\n"
                  "from tactcal import warmup\n"
                  "seen = []\n"
                  "part = warmup.PARTS['control']\n"
                  "warmup.PARTS['control'] = lambda: (seen.append(gc.isenabled()), part())\n"
                  "warmup.warm_up(later=True)\n"
-                 "print(seen, gc.isenabled(), gc.get_freeze_count() > 0)",
+                 "print(seen, gc.isenabled(), gc.get_freeze_count())",
                  Path(os.environ.get("NUMBA_CACHE_DIR") or Path(jit.__file__).parent / "__pycache__"),
                  TACTCAL_NO_BACKGROUND_COMPILE="1")
-    assert got == "[False] True True"
+    assert got == "[False] True 0"
