@@ -90,7 +90,7 @@ class TickLoop:
     def __init__(self, robot: Robot, sensor: TactileSensor, robot_profile: RobotProfile,
                  sensor_profile: SensorProfile, procedure: ProcedureProfile, sink: PhaseSink,
                  recorder: Recorder | None = None, reporter: Reporter | None = None,
-                 arm: ArmModel | None = None) -> None:
+                 arm: ArmModel | None = None, capture: PhaseSink | None = None) -> None:
         self.robot = robot
         self._compares_force = isinstance(robot, ComparesForce)
         self.sensor = sensor
@@ -101,7 +101,7 @@ class TickLoop:
         # compiled kernels now, not in the first cycle that needs them; a robot that waits
         # for the run lets the online estimators' be compiled meanwhile (tactcal.warmup)
         warm_up(later=isinstance(robot, PacedByRun) and bool(robot.paced_by_run))
-        self.observer = Observer(sensor_profile, sink)
+        self.observer = Observer(sensor_profile, sink, capture)
         self.servo = TactileServo(self.arm, robot_profile, procedure.servo,
                                   sensor_profile.compliance_m_per_n)
         self.rec = recorder or NullRecorder()
