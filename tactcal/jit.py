@@ -28,6 +28,7 @@ from pathlib import Path
 
 _cache: bool | None = None
 _children: list[subprocess.Popen] = []
+_later: dict[str, Callable[[], None]] = {}  # the parts a warm-up left for later (defer)
 # the parts python -m tactcal.warmup compiles in one child, in this order; the warm-up compiles
 # the others (tactcal.warmup.PARTS) in the command's own process meanwhile: two cores, both busy
 BACKGROUND_PARTS = ("sensing", "online")
@@ -162,6 +163,20 @@ def compile_in_background() -> None:
         return
     _children.append(child)
     atexit.register(_end_children)
+
+
+def defer(part: str, load: Callable[[], None]) -> None:
+    """A warm-up left ``part`` for later (:mod:`tactcal.warmup`): ``load`` loads it where its
+    kernels are first needed (:func:`ensure`), so their callers need not import the warm-up."""
+    _later[part] = load
+
+
+def ensure(part: str) -> None:
+    """Where kernels of ``part`` are first needed: load it if a warm-up left it for later (a
+    dict look-up otherwise)."""
+    load = _later.pop(part, None)
+    if load is not None:
+        load()
 
 
 def wait_for_background(parts: tuple[str, ...] = BACKGROUND_PARTS,

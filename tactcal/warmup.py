@@ -10,7 +10,8 @@ sensing online``) compiles the others in that order, then loads the child's from
 The online estimators' kernels ("online") are first called when the first exploration phase
 starts, after teach-in. A run whose robot waits for it (the in-process simulation,
 :class:`tactcal.devices.PacedByRun`) starts without them, while the child still compiles
-them on the other core: :func:`ensure` then waits for them where they are first called. A
+them on the other core: where they are first called (:func:`tactcal.jit.ensure`, so that
+their modules need not import this one), :func:`ensure` waits for them and loads them. A
 run on a robot that keeps its own time has them all before its first cycle.
 """
 
@@ -65,7 +66,7 @@ LATER = ("online",)  # the parts a run paced by its robot may start without
 
 
 def _load(name: str) -> None:
-    _done.add(name)  # first: the part calls the kernels, whose wrappers call ensure()
+    _done.add(name)  # first: the part calls the kernels, whose callers call ensure()
     try:
         PARTS[name]()
     except BaseException:
@@ -93,6 +94,9 @@ def warm_up(later: bool = False) -> None:
     ``later``: without the :data:`LATER` parts (a run paced by its robot; :func:`ensure`
     loads them where they are first called). The session reader's kernels run offline only."""
     wanted = [n for n in PARTS if not (later and n in LATER) and n not in _done]
+    for name in PARTS:
+        if name not in wanted and name not in _done:  # loaded where first needed
+            jit.defer(name, lambda name=name: ensure(name))
     if not wanted:
         return
     with _collector_paused():

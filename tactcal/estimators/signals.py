@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tactcal import warmup
+from tactcal import jit
 from tactcal.jit import kernel
 
 
@@ -105,7 +105,7 @@ def flange_velocity(t: np.ndarray, p_e: np.ndarray, R_e: np.ndarray, m: int,
     """
     if m - half < 0 or m + half >= len(t):
         raise IndexError("the velocity window runs past the samples")
-    warmup.ensure("online")  # a run paced by its robot starts before they are compiled
+    jit.ensure("online")  # a run paced by its robot starts before they are compiled
     return _flange_velocity(t, p_e, R_e, m, half)
 
 
@@ -119,7 +119,7 @@ def contact_velocity(t: np.ndarray, c: np.ndarray, m: int, med_window: int,
     lo, hi = m - half - hm, m + half + hm + 1
     if lo < 0 or hi > len(t):
         raise IndexError("the filter window runs past the samples")
-    warmup.ensure("online")
+    jit.ensure("online")
     # the window alone, contiguous: one compiled variant for every caller (a column slice
     # of a wider buffer would be a second one to compile), and a few dozen rows to copy
     return _contact_velocity(np.ascontiguousarray(t[lo:hi], np.float64),
