@@ -104,8 +104,9 @@ def _cell_terms(J: np.ndarray, res: np.ndarray, g: np.ndarray, cells: np.ndarray
     in it: its shift is a unit vector in the world); per cell its score, (cells, 2))."""
     m = n_blocks * block
     n_cells = int(cells.max()) + 1
-    Js = J[:3 * m].reshape(m, 3, 9)
-    U = np.zeros((n_blocks, n_cells, 9, 2))
+    P = J.shape[1]
+    Js = J[:3 * m].reshape(m, 3, P)
+    U = np.zeros((n_blocks, n_cells, P, 2))
     np.add.at(U, (np.arange(m) // block, cells), np.einsum("nki,nkp->nip", Js, g[:m]))
     counts = np.bincount(cells, minlength=n_cells).astype(float)
     score = np.zeros((n_cells, 2))
@@ -133,8 +134,10 @@ class _Scan:
 
     def __init__(self, J: np.ndarray, res: np.ndarray, step_n: int, n_steps: int) -> None:
         m = n_steps * step_n * 3
-        Jb = J[:m].reshape(n_steps, step_n * 3, 9)
+        self.P = P = J.shape[1]  # the whole fit's parameters the test re-fits: 9, or 11
+        Jb = J[:m].reshape(n_steps, step_n * 3, P)
         self.Jb = Jb
+        self.prior = np.zeros(P)  # information a prior adds per unit of k^2 (the shared ones)
         self.Hb = np.einsum("bki,bkj->bij", Jb, Jb)
         self.gb = np.einsum("bki,bk->bi", Jb, res[:m].reshape(n_steps, step_n * 3))
         self.H = self.Hb.sum(axis=0)
@@ -154,12 +157,13 @@ class _Scan:
                       bias_m)
 
     def candidate(self, k: int, k2: float) -> _Candidate | None:
+        P = self.P
         Ht = self.tail_H[k]
-        H2 = np.zeros((15, 15))
-        H2[:9, :9] = self.H
-        H2[:9, 9:] = Ht[:, :6]
-        H2[9:, :9] = Ht[:6, :]
-        H2[9:, 9:] = Ht[:6, :6]
+        H2 = np.zeros((P + 6, P + 6))
+        H2[:P, :P] = self.H + np.diag(self.prior * k2)
+        H2[:P, P:] = Ht[:, :6]
+        H2[P:, :P] = Ht[:6, :]
+        H2[P:, P:] = Ht[:6, :6]
         g2 = np.concatenate([self.tail_g[0], self.tail_g[k][:6]])
         K2 = (np.concatenate([self.K_all, self.tail_K[k][:6]])
               if self.tail_K is not None else None)
@@ -171,17 +175,17 @@ class _Scan:
             g2 = g2 - np.einsum("c,cip,cp->i", d_inv, Bc, score)
             if K2 is not None and Kc is not None:
                 K2 = K2 - np.einsum("c,cip,cpq->iq", d_inv, Bc, Kc)
-        H2[9:, 9:] += np.eye(6) * (k2 / DELTA_PRIOR**2)
+        H2[P:, P:] += np.eye(6) * (k2 / DELTA_PRIOR**2)
         try:
             H2_inv = np.linalg.inv(H2)
         except np.linalg.LinAlgError:
             return None
         step = -(H2_inv @ g2)
-        delta = step[9:]
-        C = k2 * H2_inv[9:, 9:]
+        delta = step[P:]
+        C = k2 * H2_inv[P:, P:]
         if K2 is not None:
             S = H2_inv @ K2
-            C = C + S[9:] @ S[9:].T
+            C = C + S[P:] @ S[P:].T
         try:
             d2 = float(delta @ np.linalg.solve(C, delta))
         except np.linalg.LinAlgError:
@@ -189,7 +193,7 @@ class _Scan:
         try:
             # where: the split that explains the data best (the residuals' reduction); the
             # test's C varies with the split (a roll spot on both sides shares its bias)
-            gain = float(delta @ np.linalg.solve(H2_inv[9:, 9:], delta))
+            gain = float(delta @ np.linalg.solve(H2_inv[P:, P:], delta))
         except np.linalg.LinAlgError:
             return None
         return _Candidate(k, d2, gain, step)
@@ -203,8 +207,8 @@ def _k2(scan: _Scan, n_blocks: int, per_block: int, gb: np.ndarray) -> float:
         H_inv = np.linalg.inv(scan.Hb[:whole].sum(axis=0))
     except np.linalg.LinAlgError:
         return float("nan")
-    scores = gb[:whole].reshape(n_blocks, per_block, 9).sum(axis=1)
-    return float(np.trace(H_inv @ (scores.T @ scores)) / 9.0)
+    scores = gb[:whole].reshape(n_blocks, per_block, scan.P).sum(axis=1)
+    return float(np.trace(H_inv @ (scores.T @ scores)) / scan.P)
 
 
 def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.ndarray,
@@ -215,13 +219,18 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
                  splits_per_block: int = SPLITS_PER_BLOCK,
                  min_before: int = MIN_BEFORE_SPLITS, min_after_blocks: int = MIN_AFTER_BLOCKS,
                  depth_m: np.ndarray | None = None, depth_rel_std: float = 0.0,
-                 region_m: float = 0.02) -> GraspChange:
+                 region_m: float = 0.02, shared: np.ndarray | None = None,
+                 shared_std: tuple[float, ...] = ()) -> GraspChange:
     """Test the samples (time order; ``c`` with the tip's radius added) for a change of the
     grasp, around the whole fit ``whole`` (which used the samples ``whole.used_idx``), in
     blocks of ``block`` used samples (default: the whole fit's), each split
     ``splits_per_block`` times; at least ``min_before`` splits' samples before a candidate and
     ``min_after_blocks`` blocks' after it; ``depth_m`` (each sample's foam depth) is known to a
-    relative ``depth_rel_std``."""
+    relative ``depth_rel_std``. ``shared`` (N, 3, E): each contact's world shift per unit of
+    the whole fit's further parameters (the sensor's delay, the pitch scale), re-fitted with
+    the change and the same before and after it, with prior 1-sigmas ``shared_std``: left
+    fixed at the whole fit's values, they keep the share of a slip they took up (a 0.25 mm
+    step in EP3 fitted as 3.8 ms of delay hid at half the threshold)."""
     idx = whole.used_idx if whole.used_idx is not None else np.arange(len(c))
     block = block or whole.block_samples
     p_e, R_e, c, t, phases = p_e[idx], R_e[idx], c[idx], t[idx], phases[idx]
@@ -238,7 +247,11 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
     world = p_e + np.einsum("nij,nj->ni", R_e, whole.r_es + c @ R.T)
     res = (world - whole.tip_world).ravel()
     J = _jacobian(th, R, p_e, R_e, c)  # columns: rotation, translation, tip
+    if shared is not None:
+        J = np.hstack([J, shared[idx].reshape(3 * len(idx), -1)])
     scan = _Scan(J, res, step_n, n_steps)
+    if shared is not None:
+        scan.prior[9:] = 1.0 / np.asarray(shared_std, float) ** 2
     m = n_steps * step_n
     k2 = _k2(scan, n_blocks, per_block, scan.gb)
     if not np.isfinite(k2):
@@ -250,13 +263,14 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
     cells = _cells(c[:m], cell_m) if centroid_bias_m > 0 else None
     n_cells = int(cells.max()) + 1 if cells is not None else 0
     basis = np.einsum("nij,jk->nik", R_e[:m], R[:, :2])  # world shift per unit bias (x, y)
-    Jn = J.reshape(-1, 3, 9)[:m]
+    P = J.shape[1]
+    Jn = J.reshape(-1, 3, P)[:m]
     if kinematics is not None and q is not None and kinematics.active:
         # the arm's stated inaccuracy, from a spread subset of samples
         sub = np.linspace(0, m - 1, min(m, max_kinematic_samples)).astype(int)
         G = kinematics.point_sensitivity(q[sub], whole.r_es + c[sub] @ R.T)  # (M, 3, P)
         scale = m / len(sub)
-        Kb = np.zeros((n_steps, 9, G.shape[2]))
+        Kb = np.zeros((n_steps, P, G.shape[2]))
         np.add.at(Kb, sub // step_n, np.einsum("mki,mkp->mip", Jn[sub], G) * scale)
         Ks.append(Kb)
         if cells is not None:
@@ -273,7 +287,7 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
         G = np.zeros((m, 3, 1 + int(region.max()) + 1))
         G[:, :, 0] = normal * (depth * depth_rel_std)[:, None]
         G[np.arange(m), :, 1 + region] = normal * depth_rel_std * float(np.median(depth))
-        Kb = np.zeros((n_steps, 9, G.shape[2]))
+        Kb = np.zeros((n_steps, P, G.shape[2]))
         np.add.at(Kb, np.arange(m) // step_n, np.einsum("mki,mkp->mip", Jn, G))
         Ks.append(Kb)
         if cells is not None:  # along the normal: no cell's bias (in the pad's plane) sees it
@@ -302,12 +316,12 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
         # noise, and left in it hides the slip (the scores lose the 6 degrees of freedom the
         # change took from the blocks)
         fit = max(tested, key=lambda row: row.gain)
-        Jr = scan.Jb.reshape(-1, 9)
-        moved = Jr @ fit.step[:9]
-        moved[3 * fit.k * step_n:] += Jr[3 * fit.k * step_n:, :6] @ fit.step[9:]
+        Jr = scan.Jb.reshape(-1, P)
+        moved = Jr @ fit.step[:P]
+        moved[3 * fit.k * step_n:] += Jr[3 * fit.k * step_n:, :6] @ fit.step[P:]
         r2 = res[:3 * m] + moved
         gb2 = np.einsum("bki,bk->bi", scan.Jb, r2.reshape(n_steps, step_n * 3))
-        k2_alt = _k2(scan, n_blocks, per_block, gb2) * (9 * n_blocks) / (9 * n_blocks - 6)
+        k2_alt = _k2(scan, n_blocks, per_block, gb2) * (P * n_blocks) / (P * n_blocks - 6)
         if np.isfinite(k2_alt) and k2_alt < k2:
             tested = scan_all(k2_alt) or tested
     if not tested:
@@ -323,6 +337,6 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
         out.t_rel_s = float(t[i] - t0)
         out.phase_before, out.phase_after = str(phases[i - 1]), str(phases[i])
         # small angles about the flange's axes, and the sensor origin's shift
-        out.delta_rotation_rad = float(np.linalg.norm(where.step[9:12]))
-        out.delta_translation_m = float(np.linalg.norm(where.step[12:15]))
+        out.delta_rotation_rad = float(np.linalg.norm(where.step[P:P + 3]))
+        out.delta_translation_m = float(np.linalg.norm(where.step[P + 3:P + 6]))
     return out

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from tactcal.estimators.batch import PAD_XY, BatchResult, poses_at, refine
+from tactcal.estimators.batch import DELAY_PRIOR_S, PAD_XY, SCALE_PRIOR, BatchResult, poses_at, refine
 from tactcal.estimators.capture import Capture
 from tactcal.estimators.consistency import GraspChange, grasp_change
 from tactcal.estimators.dataset import ContactSamples
@@ -70,6 +70,27 @@ def solve_capture(capture: Capture, e_R_s: np.ndarray | None, r_es: np.ndarray,
                  t0=capture.t0, taxel_warnings=taxel_warnings)
 
 
+DELAY_STEP_S = 1e-3  # the delay's column by central differences over this step
+
+
+def _shared_columns(res: BatchResult, p_e: np.ndarray, R_e: np.ndarray, t: np.ndarray,
+                    c: np.ndarray, c_fit: np.ndarray) -> np.ndarray:
+    """(N, 3, 2): each contact's world shift per second more of the fitted delay (in the
+    pad's plane, as the batch fits it: along the normal a late force reading rings) and per
+    unit more of the pitch scale, at the whole fit."""
+    def world(delay: float) -> tuple[np.ndarray, np.ndarray]:
+        P, R = poses_at(p_e, R_e, t, delay)
+        return P + np.einsum("nij,nj->ni", R, res.r_es + c_fit @ res.e_R_s.T), R
+
+    d = res.sensor_delay_s
+    (w_a, R_a), (w_b, _) = world(d + DELAY_STEP_S), world(d - DELAY_STEP_S)
+    v = (w_a - w_b) / (2 * DELAY_STEP_S)
+    n = np.einsum("nij,j->ni", R_a, res.e_R_s[:, 2])
+    v -= np.sum(v * n, axis=1)[:, None] * n
+    scale = np.einsum("nij,nj->ni", R_a, (c * PAD_XY) @ res.e_R_s.T)
+    return np.stack([v, scale], axis=2)
+
+
 class BatchSolve:
     """The batch solve over captured samples, from the online estimate ``e_R_s``, ``r_es``."""
 
@@ -113,10 +134,13 @@ class BatchSolve:
                 res.warnings[:0] = taxel_warnings
                 res.faulty_taxels = "".join(taxel_warnings)
                 return res
+        shared = (_shared_columns(res, p_e, R_e, t, c, c_fit)
+                  if res.sensor_delay_std_s is not None else None)
         change = grasp_change(res, p_d, R_d, c_fit, t, ph, t0=t0, kinematics=kinematics, q=q,
                               centroid_bias_m=self.sensor.centroid_bias_m,
                               cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
-                              depth_rel_std=self.sensor.compliance_rel_error)
+                              depth_rel_std=self.sensor.compliance_rel_error,
+                              shared=shared, shared_std=(DELAY_PRIOR_S, SCALE_PRIOR))
         res.consistency = change.summary()
         if change.found:
             after = t >= change.t
