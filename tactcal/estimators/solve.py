@@ -70,6 +70,7 @@ def solve_capture(capture: Capture, e_R_s: np.ndarray | None, r_es: np.ndarray,
                  t0=capture.t0, taxel_warnings=taxel_warnings)
 
 
+GRASP_ALPHA = 0.01  # the grasp test's family-wise false-alarm rate, over its candidates and models
 DELAY_STEP_S = 1e-3  # the delay's column by central differences over this step
 
 
@@ -134,13 +135,7 @@ class BatchSolve:
                 res.warnings[:0] = taxel_warnings
                 res.faulty_taxels = "".join(taxel_warnings)
                 return res
-        shared = (_shared_columns(res, p_e, R_e, t, c, c_fit)
-                  if res.sensor_delay_std_s is not None else None)
-        change = grasp_change(res, p_d, R_d, c_fit, t, ph, t0=t0, kinematics=kinematics, q=q,
-                              centroid_bias_m=self.sensor.centroid_bias_m,
-                              cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
-                              depth_rel_std=self.sensor.compliance_rel_error,
-                              shared=shared, shared_std=(DELAY_PRIOR_S, SCALE_PRIOR))
+        change = self._grasp_test(res, p_e, R_e, p_d, R_d, c, c_fit, t, ph, t0, kinematics, q)
         res.consistency = change.summary()
         if change.found:
             after = t >= change.t
@@ -171,6 +166,27 @@ class BatchSolve:
                 "kinematics differ from its URDF more than the robot profile's "
                 "kinematic_accuracy states; the frame may be wrong")
         return res
+
+    def _grasp_test(self, res: BatchResult, p_e: np.ndarray, R_e: np.ndarray, p_d: np.ndarray,
+                    R_d: np.ndarray, c: np.ndarray, c_fit: np.ndarray, t: np.ndarray,
+                    ph: np.ndarray, t0: float, kinematics: KinematicUncertainty | None,
+                    q: np.ndarray | None) -> GraspChange:
+        """The grasp test (:func:`grasp_change`) around the whole fit ``res``, where it fitted
+        the sensor's delay and the pitch scale under two models, each at half the false-alarm
+        rate: those held at the whole fit's values, and those re-fitted with the change. A
+        slip the delay took up in the whole fit shows only in the second (a 0.25 mm step in
+        EP3, d2 44 against 19 held), a short stretch after a late one only in the first (a
+        0.95 mm step late in EP3, 33 against 19 re-fitted)."""
+        kw = dict(t0=t0, kinematics=kinematics, q=q, centroid_bias_m=self.sensor.centroid_bias_m,
+                  cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
+                  depth_rel_std=self.sensor.compliance_rel_error)
+        if res.sensor_delay_std_s is None:
+            return grasp_change(res, p_d, R_d, c_fit, t, ph, alpha=GRASP_ALPHA, **kw)
+        held = grasp_change(res, p_d, R_d, c_fit, t, ph, alpha=GRASP_ALPHA / 2, **kw)
+        refit = grasp_change(res, p_d, R_d, c_fit, t, ph, alpha=GRASP_ALPHA / 2,
+                             shared=_shared_columns(res, p_e, R_e, t, c, c_fit),
+                             shared_std=(DELAY_PRIOR_S, SCALE_PRIOR), **kw)
+        return max((held, refit), key=lambda g: g.statistic / g.threshold)
 
     def _mirror_refusal(self, data: ContactSamples, res: BatchResult,
                         kinematics: KinematicUncertainty | None, obj: ObjectParams,
