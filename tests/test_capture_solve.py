@@ -115,6 +115,26 @@ def test_the_faulty_taxels_excluded_leave_the_capture_and_say_so():
     assert capture.exclude_faulty([]) == [] and len(capture.dataset()) == 20
 
 
+def test_contacts_are_left_out_further_from_a_hot_taxel_than_from_a_dead_one():
+    # a hot taxel reads the blob's tail many times over: its pull reaches a pitch further
+    from tactcal.estimators.capture import Capture
+    from tactcal.perception.taxel_health import FaultyTaxel
+
+    sp = load_sensor("myrmex16")
+    for kind, kept in (("dead", 20), ("hot", 10)):
+        capture = Capture(sp)
+        capture.begin("ep2")
+        taxel = FaultyTaxel(8, 8, kind, 0.0, 100)
+        x, y = capture.faulty_xy([taxel])[0]
+        for k in range(20):  # half 2.5 pitches away, half 4
+            capture.observe(0.01 * k, np.eye(4), _contact(x + sp.pitch_m * (2.5 + 1.5 * (k % 2)), y))
+        warnings = capture.exclude_faulty([taxel])
+        assert len(capture.dataset()) == kept, kind
+        assert f"within {taxel.exclude_pitches * sp.pitch_m * 1000:.0f} mm of it" in warnings[0]
+    both = capture.exclude_faulty([FaultyTaxel(3, 3, "dead", 0.0, 100), taxel])
+    assert "within 10 mm of a dead one or 15 mm of a hot one" in both[0]
+
+
 def test_the_observation_path_fills_the_capture_before_the_estimators_see_a_sample():
     from tactcal.estimators.capture import Capture
     from tactcal.perception.observation import Observer

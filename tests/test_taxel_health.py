@@ -46,6 +46,20 @@ def test_dead_and_hot_taxels_are_named_and_their_neighbours_are_not() -> None:
     assert found == {**{rc: "dead" for rc in dead}, **{rc: "hot" for rc in hot}}
 
 
+def test_a_hot_taxel_on_the_edge_is_found_and_its_neighbours_are_not_called_dead() -> None:
+    # the slides keep 7.5 mm inside the edge row's centres: the hot taxel's neighbours are
+    # rarely pressed together, and its neighbours along the edge, with it as one of their
+    # three, read a fifth of their neighbours' median
+    health = TaxelHealth(SP)
+    half = 0.030
+    for y in np.linspace(-half, half, 40):
+        for x in np.linspace(-half, half, 40):
+            img = _blob(x, y)
+            img[0, 10] = min(15.0 * img[0, 10], 4095.0)
+            health.add(img)
+    assert [(f.row, f.col, f.kind) for f in health.faulty()] == [(0, 10, "hot")]
+
+
 def test_a_taxel_is_judged_only_once_its_neighbours_were_pressed_often() -> None:
     health = TaxelHealth(SP)
     img = _blob(0.0, 0.0)

@@ -13,7 +13,7 @@ import numpy as np
 
 from tactcal.estimators.dataset import ContactSamples
 from tactcal.perception.tactile import Contact, taxel_centres
-from tactcal.perception.taxel_health import EXCLUDE_PITCHES, FaultyTaxel
+from tactcal.perception.taxel_health import EXCLUDE_PITCHES, HOT_EXCLUDE_PITCHES, FaultyTaxel
 from tactcal.phases import Phase
 from tactcal.profile import SensorProfile
 
@@ -36,6 +36,7 @@ class Capture:
         self._phase = np.zeros(cap, dtype=object)
         self._q: np.ndarray | None = None  # measured joints per sample, when given
         self._exclude_xy = np.zeros((0, 2))  # faulty taxels' centres (m): contacts kept away
+        self._exclude_r = np.zeros(0)  # ... by this much (m)
         self.n = 0
         self.phase = ""  # the recorded name the next samples carry ("" between phases)
 
@@ -106,7 +107,7 @@ class Capture:
         use &= np.all(np.abs(self._c[:n, :2]) <= half, axis=1)
         if len(self._exclude_xy):  # blobs over a dead or hot taxel: their centroids are pulled
             d = np.linalg.norm(self._c[:n, None, :2] - self._exclude_xy[None], axis=2)
-            use &= np.all(d > EXCLUDE_PITCHES * self.sensor.pitch_m, axis=1)
+            use &= np.all(d > self._exclude_r, axis=1)
         return use
 
     def faulty_xy(self, faulty: Sequence[FaultyTaxel]) -> np.ndarray:
@@ -114,19 +115,29 @@ class Capture:
         xs, ys = taxel_centres(self.sensor)
         return np.array([(xs[f.row, f.col], ys[f.row, f.col]) for f in faulty]).reshape(-1, 2)
 
+    def faulty_radii(self, faulty: Sequence[FaultyTaxel]) -> np.ndarray:
+        """(K,): how near ``faulty`` taxels (m) contacts are left out."""
+        return np.array([f.exclude_pitches * self.sensor.pitch_m for f in faulty])
+
     def exclude_faulty(self, faulty: Sequence[FaultyTaxel]) -> list[str]:
         """Leave contacts near ``faulty`` taxels out of :meth:`dataset` from now on; the
         warnings that say so."""
         if not faulty:
-            self._exclude_xy = np.zeros((0, 2))
+            self._exclude_xy, self._exclude_r = np.zeros((0, 2)), np.zeros(0)
             return []
         before = int(np.count_nonzero(self.contact_mask()))
-        self._exclude_xy = self.faulty_xy(faulty)
+        self._exclude_xy, self._exclude_r = self.faulty_xy(faulty), self.faulty_radii(faulty)
         left_out = before - int(np.count_nonzero(self.contact_mask()))
         names = "; ".join(f.describe() for f in faulty)
-        return [f"{names}: the {left_out} contact samples within "
-                f"{EXCLUDE_PITCHES * self.sensor.pitch_m * 1000:.0f} mm of "
-                f"{'it' if len(faulty) == 1 else 'them'} were left out of "
+        pitch_mm = self.sensor.pitch_m * 1000
+        kinds = {f.kind for f in faulty}
+        if kinds == {"dead", "hot"}:
+            near = (f"{EXCLUDE_PITCHES * pitch_mm:.0f} mm of a dead one or "
+                    f"{HOT_EXCLUDE_PITCHES * pitch_mm:.0f} mm of a hot one")
+        else:
+            near = (f"{faulty[0].exclude_pitches * pitch_mm:.0f} mm of "
+                    f"{'it' if len(faulty) == 1 else 'them'}")
+        return [f"{names}: the {left_out} contact samples within {near} were left out of "
                 "the fit (check the pad with `tactcal doctor --sensor URL --watch`)"]
 
     def dataset(self, finished: Sequence[str] = ()) -> ContactSamples:

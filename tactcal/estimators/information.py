@@ -111,14 +111,14 @@ class InformationMonitor:
         self.samples = k + 1
 
     def information(self, exclude_xy: np.ndarray | None = None,
-                    radius_m: float = 0.0) -> np.ndarray:
+                    radius_m: float | np.ndarray = 0.0) -> np.ndarray:
         """6 x 6 information with the tip's centre marginalised out, without the contacts
-        within ``radius_m`` of any of the points ``exclude_xy`` (K, 2) on the pad (the batch
-        leaves those near a dead or hot taxel out)."""
+        within ``radius_m`` (one, or one per point) of any of the points ``exclude_xy`` (K, 2)
+        on the pad (the batch leaves those near a dead or hot taxel out)."""
         return marginal(*self.sums(exclude_xy, radius_m))
 
     def sums(self, exclude_xy: np.ndarray | None = None,
-             radius_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+             radius_m: float | np.ndarray = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
         """The summed terms (see :func:`sample_terms`) of the samples so far, without those
         within ``radius_m`` of ``exclude_xy``."""
         n = self.samples
@@ -142,24 +142,24 @@ class InformationMonitor:
         return marginal(base[0] + extra[0], base[1] + extra[1], base[2] + extra[2])
 
     def std_in(self, block: slice, directions: np.ndarray, exclude_xy: np.ndarray | None = None,
-               radius_m: float = 0.0) -> float:
+               radius_m: float | np.ndarray = 0.0) -> float:
         """The largest 1-sigma over the span of ``directions`` (3, k) within ``block``
         (rotation ``slice(0, 3)`` or translation ``slice(3, 6)``), the other block known."""
         return _worst_std(self.information(exclude_xy, radius_m)[block, block], directions)
 
     def pinned(self, exclude_xy: np.ndarray | None = None,
-               radius_m: float = 0.0) -> tuple[float, float]:
+               radius_m: float | np.ndarray = 0.0) -> tuple[float, float]:
         """(translation m, rotation rad): the worst 1-sigma of each, from one sum."""
         info = self.information(exclude_xy, radius_m)
         return _worst_std(info[3:, 3:], np.eye(3)), _worst_std(info[:3, :3], np.eye(3))
 
     def translation_std(self, roll_axis: np.ndarray | None = None,
-                        exclude_xy: np.ndarray | None = None, radius_m: float = 0.0) -> float:
+                        exclude_xy: np.ndarray | None = None, radius_m: float | np.ndarray = 0.0) -> float:
         """Worst translation 1-sigma; with ``roll_axis``, only in the plane perpendicular to it
         (what rolling about that axis of the flange pins)."""
         dirs = np.eye(3) if roll_axis is None else plane_basis(roll_axis)
         return self.std_in(slice(3, 6), dirs, exclude_xy, radius_m)
 
-    def rotation_std(self, exclude_xy: np.ndarray | None = None, radius_m: float = 0.0) -> float:
+    def rotation_std(self, exclude_xy: np.ndarray | None = None, radius_m: float | np.ndarray = 0.0) -> float:
         """Worst rotation 1-sigma (rad), any axis."""
         return self.std_in(slice(0, 3), np.eye(3), exclude_xy, radius_m)

@@ -39,7 +39,7 @@ from tactcal.estimators.solve import (  # noqa: F401 - re-exported: the run's an
 from tactcal.estimators.translation import TranslationEstimator, regressor_target
 from tactcal.frames import Rz, frame_from_normal, rotation_angle
 from tactcal.perception.tactile import Contact
-from tactcal.perception.taxel_health import EXCLUDE_PITCHES, FaultyTaxel
+from tactcal.perception.taxel_health import FaultyTaxel
 from tactcal.phases import Phase
 from tactcal.profile import (
     EstimatorParams,
@@ -251,9 +251,8 @@ class CalibrationEstimator:
         """(translation, rotation): the worst 1-sigma (m, rad) the contacts so far allow, the
         noise part (:mod:`tactcal.estimators.information`), leaving out those the batch will
         leave out near the ``faulty`` taxels found so far."""
-        xy = self.capture.faulty_xy(faulty)
-        radius = EXCLUDE_PITCHES * self.sensor.pitch_m
-        return self.information.pinned(xy, radius)
+        return self.information.pinned(self.capture.faulty_xy(faulty),
+                                       self.capture.faulty_radii(faulty))
 
     def handedness(self) -> Handedness:
         """Whether the contacts so far move as the mirror image of the flange's motion (a

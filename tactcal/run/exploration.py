@@ -153,7 +153,7 @@ class ExplorationPlanner:
     arm: ArmModel
     monitor: InformationMonitor
     targets: tuple[float, float]  # (translation m, rotation rad)
-    excluded: Callable[[], tuple[np.ndarray, float]]  # (faulty taxels' xy, radius) now
+    excluded: Callable[[], tuple[np.ndarray, np.ndarray]]  # (faulty taxels' xy, radii) now
     decisions: list[Decision] = field(default_factory=list)
 
     def __post_init__(self) -> None:

@@ -31,7 +31,6 @@ from tactcal.estimators.pipeline import CalibrationEstimator, EstimationError
 from tactcal.estimators.solve import solve_capture
 from tactcal.frames import rotation_angle
 from tactcal.kinematics import ArmModel
-from tactcal.perception.taxel_health import EXCLUDE_PITCHES
 from tactcal.phases import Phase
 from tactcal.profile import ProcedureProfile, RobotProfile, SensorProfile
 from tactcal.recording import Recorder
@@ -234,7 +233,7 @@ class Calibration(TickLoop):
         faulty = self.observer.taxel_health.faulty
         self.planner = ExplorationPlanner(
             self.rp, self.sp, pp, self.arm, self.est.information, self._targets,
-            lambda: (self.capture.faulty_xy(faulty()), EXCLUDE_PITCHES * self.sp.pitch_m))
+            lambda: (self.capture.faulty_xy(found := faulty()), self.capture.faulty_radii(found)))
 
         def roll(t: float, xy: np.ndarray) -> tuple[np.ndarray, float, float] | None:
             r = self.planner.next_roll(t, self._planner_state(xy))
