@@ -396,6 +396,8 @@ def test_a_refusal_is_judged_by_whether_it_names_a_drawn_cause():
     assert drawn_causes(world(pitch_rel_error=0.02, sensor_delay_s=0.02)) == ["delay", "pitch"]
     assert drawn_cause(world(sensor_delay_s=0.02)) == "delay"
     assert drawn_cause(world(sensor_delay_s=0.005, pitch_rel_error=0.005)) == ""
+    # late by the drawn delay and the transfer no clock shows: 14.6 + 1.9 ms rings the servo
+    assert drawn_cause(world(sensor_delay_s=0.0146, latency_base_s=0.0019)) == "delay"
     assert drawn_cause({"noise": "realistic"}) == ""
 
     def row(verdict, w, why="", warnings=(), d=1.0):
@@ -430,3 +432,16 @@ def test_delay_sensitivity_is_the_contact_points_velocity_and_zero_across_gaps()
     inside = [i for i in range(1, n - 1) if i not in (24, 25)]
     assert np.allclose(G[inside], expect[inside], atol=1e-6)
     assert np.allclose(G[[24, 25]], 0.0)
+
+
+def test_a_change_placed_before_a_late_slip_is_refused_by_the_delays_either_side():
+    # seed 28's 0.95 mm step comes at 16.2 s, too late in EP3 for a candidate with three blocks
+    # after it: the test places a change 4.5 s early, and the frame from the data after it
+    # would fit 21 ms of delay, those before it 0 ms (the world draws none)
+    from conftest import simulate
+
+    from tactcal.errors import RefusedFrame
+
+    with pytest.raises(RefusedFrame, match=r"moved in its grasp .*the data after it fit the "
+                                           r"sensor's delay as .* ms and those before as"):
+        simulate(28, "harsh:slip")

@@ -71,6 +71,7 @@ def solve_capture(capture: Capture, e_R_s: np.ndarray | None, r_es: np.ndarray,
 
 
 GRASP_ALPHA = 0.01  # the grasp test's family-wise false-alarm rate, over its candidates and models
+DELAY_AGREE_SIGMA = 4.0  # the delays fitted before and after a change agree within this
 DELAY_STEP_S = 1e-3  # the delay's column by central differences over this step
 
 
@@ -148,7 +149,7 @@ class BatchSolve:
                 hint = (f" (or not the grasp: the batch residual is {ratio:.1f} x the noise "
                         f"model's level and {said})")
             res = self._after_change(res, change, data.select(after), kinematics, obj,
-                                     quality, hint)
+                                     quality, hint, before=data.select(~after))
         res.warnings[:0] = taxel_warnings
         res.faulty_taxels = "".join(taxel_warnings)
         if res.refusal is None:
@@ -187,6 +188,31 @@ class BatchSolve:
                              shared=_shared_columns(res, p_e, R_e, t, c, c_fit),
                              shared_std=(DELAY_PRIOR_S, SCALE_PRIOR), **kw)
         return max((held, refit), key=lambda g: g.statistic / g.threshold)
+
+    def _delays_disagree(self, after: BatchResult | None, before: ContactSamples | None,
+                         kinematics: KinematicUncertainty | None, obj: ObjectParams,
+                         quality: QualityParams) -> str:
+        """What the delays fitted before and after a change say when they differ by more than
+        :data:`DELAY_AGREE_SIGMA` times their combined 1-sigma ('' if they agree, or the data
+        before do not pin a frame on their own: a slide or two, whose delay trades with the
+        translation along them)."""
+        if after is None or after.sensor_delay_std_s is None or before is None \
+                or len(before.c) < 30:
+            return ""
+        try:
+            fit = self._fit(before, kinematics, obj)
+        except ValueError:
+            return ""
+        if fit.sensor_delay_std_s is None or frame_too_uncertain(fit.covariance, quality) \
+                or any(w.startswith("weak excitation") for w in fit.warnings):
+            return ""
+        diff = abs(after.sensor_delay_s - fit.sensor_delay_s)
+        if diff <= DELAY_AGREE_SIGMA * np.hypot(after.sensor_delay_std_s, fit.sensor_delay_std_s):
+            return ""
+        return (f" (the data after it fit the sensor's delay as {after.sensor_delay_s * 1e3:.1f} "
+                f"+- {after.sensor_delay_std_s * 1e3:.1f} ms and those before as "
+                f"{fit.sensor_delay_s * 1e3:.1f} +- {fit.sensor_delay_std_s * 1e3:.1f} ms: the "
+                "grasp moved again, or later)")
 
     def _mirror_refusal(self, data: ContactSamples, res: BatchResult,
                         kinematics: KinematicUncertainty | None, obj: ObjectParams,
@@ -265,9 +291,14 @@ class BatchSolve:
 
     def _after_change(self, whole: BatchResult, change: GraspChange, data: ContactSamples,
                       kinematics: KinematicUncertainty | None, obj: ObjectParams,
-                      quality: QualityParams, hint: str = "") -> BatchResult:
+                      quality: QualityParams, hint: str = "",
+                      before: ContactSamples | None = None) -> BatchResult:
         """The data after a grasp change alone (``data``), if they pin the frame; else
-        ``whole`` refused (the grasp-change policy)."""
+        ``whole`` refused (the grasp-change policy). The sensor's delay is no part of the
+        grasp: where the data ``before`` the change fit one too, the two must agree, or the
+        change is not where the test put it and the data after still hold it (a 0.95 mm step
+        late in EP3, too late to be a candidate, was placed 4.5 s early: the frame from the
+        data after it fitted 21 ms of delay, those before 0.4 ms)."""
         c = data.c
         where = change.describe() + hint
         after = None
@@ -276,7 +307,11 @@ class BatchSolve:
                 after = self._fit(data, kinematics, obj)
             except ValueError:
                 after = None
-        if after is not None and not frame_too_uncertain(after.covariance, quality) \
+        disagree = self._delays_disagree(after, before, kinematics, obj, quality)
+        if disagree:
+            where += disagree
+        if after is not None and not disagree and not frame_too_uncertain(after.covariance,
+                                                                           quality) \
                 and not any(w.startswith("weak excitation") for w in after.warnings):
             after.used_from_t = change.t
             after.consistency = whole.consistency

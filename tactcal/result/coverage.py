@@ -21,7 +21,9 @@ from __future__ import annotations
 MAHALANOBIS_99 = 3.368  # sqrt(chi2.ppf(0.99, 3))
 SLIP_MUST_FLAG_M = 2e-4  # a slip of this much or more must be warned about or refused
 PITCH_CAUSE = 0.01  # a taxel pitch this far off moves contacts at the pad's edge by 0.4 mm
-DELAY_CAUSE_S = 0.015  # a sensor this late makes the force servo ring (over-force stops)
+DELAY_CAUSE_S = 0.015  # a sensor this late makes the force servo ring (over-force stops): the
+# drawn delay and the least transfer latency, which no clock shows either (bench accuracy's
+# true delay)
 DELAY_WITHIN_S = 0.002  # the fitted delay within this of the true one, where a frame is written
 # the drawn effects a message must name, most telling first, and words that name each
 CAUSE_WORDS = {
@@ -40,7 +42,8 @@ def drawn_causes(world: dict) -> list[str]:
     taxels = h.get("taxels") or {}
     drawn = {"mirror": bool(h.get("mirror")),
              "slip": (slip.get("applied_m") or 0.0) >= SLIP_MUST_FLAG_M,
-             "delay": h.get("sensor_delay_s", 0.0) >= DELAY_CAUSE_S,
+             "delay": h.get("sensor_delay_s", 0.0) + h.get("latency_base_s", 0.0)
+             >= DELAY_CAUSE_S,
              "pitch": abs(h.get("pitch_rel_error", 0.0)) >= PITCH_CAUSE,
              "taxels": bool(taxels.get("dead") or taxels.get("hot"))}
     return [c for c in CAUSE_WORDS if drawn[c]]
