@@ -73,16 +73,22 @@ def test_a_glitched_packet_in_contact_stops_the_run_without_moving_the_arm(profi
     # the world's true force and the set-point the KRC holds, every cycle after the glitch
     after: list[tuple[float, np.ndarray]] = []
     glitched: list[int] = []
+    # the glitch comes once the servo holds the contact (a steady force for 25 cycles), not
+    # after a fixed count: the longer the wait, the more a slow tick can lose the contact first
+    held_cycles, forces_before = [0], []
     send, step = krc._sendto, world.step
 
     def stepped(dt: float) -> None:
         step(dt)
         if glitched:
             after.append((world.contact_force(), world.commanded_q()))
+        elif world.mode is ControlMode.POSITION:
+            forces_before.append(world.contact_force())
+            held_cycles[0] = held_cycles[0] + 1 if forces_before[-1] > 0.5 else 0
 
     def altered(data: bytes) -> None:
         if (not glitched and len(data) == wire.MSR_SIZE and world.mode is ControlMode.POSITION
-                and len(rec.commands) > 150 and world.contact_force() > 0.3):
+                and held_cycles[0] >= 25):
             buf = bytearray(data)
             v = struct.unpack_from("<f", buf, 216 + 4)[0]  # msrJntPos[1]: joint 2
             struct.pack_into("<f", buf, 216 + 4, v + 0.3)
@@ -104,7 +110,8 @@ def test_a_glitched_packet_in_contact_stops_the_run_without_moving_the_arm(profi
                 cal._run(Hold(20.0))  # in contact until the glitch
 
             cal._execute(sequence)
-        assert glitched, f"the glitch was never sent: {info.value}"
+        assert glitched, (f"the glitch was never sent: {info.value} (forces in position "
+                          f"control: {np.round(forces_before[::10], 2).tolist()})")
         msg = str(info.value)
         assert msg.startswith("link fault: joint 2 jumped 0.3"), msg
         assert "holds its last set-point" in msg and "arm is held where it is" not in msg

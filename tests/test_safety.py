@@ -165,3 +165,40 @@ def test_position_control_starts_from_what_the_arm_holds_not_where_it_sags(profi
     first = robot.commands[0]
     assert np.max(np.abs(first - robot.held_at_switch)) < 1e-4  # a servo step, no more
     assert np.max(np.abs(first - (robot.held_at_switch + SaggingRobot.SAG))) > 5e-4
+
+
+class SlowSwitchRobot(SimRobot):
+    """A switch to position control that takes 0.6 s (FRI's takes about 0.5 s), during which
+    the hand lets go and the pad springs 0.2 mm off the tip."""
+
+    def set_mode(self, mode):
+        w = self.world
+        if mode is ControlMode.POSITION:
+            with w.lock:
+                n = (w.arm.fk(w.q) @ w.e_T_s)[:3, 2]  # the pad's normal: towards the tip
+                gap = 0.0
+                while w.contact_force() > 0.0 or gap < 2e-4:
+                    dq = w.arm.ik_velocity(w.q, np.concatenate([-1e-5 * n, np.zeros(3)]))
+                    w.q = w.q + dq
+                    gap = gap + 1e-5 if w.contact_force() == 0.0 else 0.0
+                w.time += 0.6
+        return super().set_mode(mode)
+
+
+def test_a_slow_mode_switch_leaves_the_settle_its_whole_grace_for_the_contact(profiles):
+    """The phase's clock, and its grace for a contact not yet found, start when the switch is
+    done: counted from the last tick before it, a 0.6 s switch spent the grace, and a pad
+    0.2 mm off stopped the run at the settle's first tick as 'contact lost'."""
+    rp, sp, pp = profiles
+    world = SimWorld(rp, sp, seed=1, noise="realistic")
+    cal = Calibration(SlowSwitchRobot(world, rp, 0.004), SimSensor(world, sp), rp, sp, pp)
+    from tactcal.run.primitives import Hold, TeachIn
+
+    cal._open()
+    cal._set_mode(ControlMode.GRAVITY)
+    cal._run(TeachIn(pp.teach_in.timeout_s))
+    cal._set_mode(ControlMode.POSITION)
+    assert world.contact_force() == 0.0
+    summary = cal._run(Hold(1.0))  # the servo closes the gap well inside the grace
+    assert world.contact_force() > 0.5 * pp.servo.f_des_n
+    assert summary["duration_s"] == pytest.approx(1.0, abs=0.01)  # none of it spent switching

@@ -194,6 +194,9 @@ class TickLoop:
         self._record_state(mode.value, state)
         self._mode = mode
         self._state = state
+        # a switch takes time (about 0.5 s over FRI): the next phase's clock, and its grace for
+        # a contact not yet found, start when it is done, not at the last tick before it
+        self._t_last = state.host_time
         # from what the robot holds, not where it is: under load a joint-impedance arm sits
         # off its set-point (and encoders are noisy), so the measured joints as the first
         # command would be a step, which the acceleration bounds turn into ringing
