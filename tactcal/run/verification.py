@@ -48,6 +48,7 @@ from scipy.ndimage import median_filter
 
 from tactcal.devices import ControlMode, Robot, TactileSensor
 from tactcal.errors import ContactLost
+from tactcal.estimators.capture import Capture
 from tactcal.frames import exp_so3, log_so3, rotation_angle
 from tactcal.kinematics import ArmModel
 from tactcal.perception.tactile import Contact, taxel_to_metres
@@ -356,54 +357,6 @@ class VerificationResult:
                                  "simulation: e_R_s against the true tool"))
 
 
-class _Samples:
-    """Every tick's flange pose and contact, preallocated (grows by doubling): verify's sink
-    (:class:`tactcal.perception.observation.PhaseSink`)."""
-
-    def __init__(self, compliance: float, cap: int = 1 << 14) -> None:
-        self.compliance = compliance
-        self.t = np.zeros(cap)
-        self.p_e = np.zeros((cap, 3))
-        self.R_e = np.zeros((cap, 3, 3))
-        self.c = np.zeros((cap, 3))
-        self.ok = np.zeros(cap, bool)
-        self.phase = np.zeros(cap, dtype=object)
-        self.n = 0
-        self.current = ""  # the phase under way
-
-    def begin(self, phase: Phase) -> None:
-        self.current = phase.value
-
-    def observe(self, t: float, g_T_e: np.ndarray, contact: Contact,
-                q: np.ndarray | None = None) -> None:
-        self.add(t, g_T_e, contact, self.current)
-
-    def end(self) -> dict:
-        out = {"phase": self.current}
-        self.current = ""
-        return out
-
-    def add(self, t: float, g_T_e: np.ndarray, contact: Contact, phase: str) -> None:
-        k = self.n
-        if k >= len(self.t):
-            for name in ("t", "p_e", "R_e", "c", "ok", "phase"):
-                a = getattr(self, name)
-                setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
-        self.t[k] = t
-        self.p_e[k] = g_T_e[:3, 3]
-        self.R_e[k] = g_T_e[:3, :3]
-        self.ok[k] = contact.found
-        if contact.found:  # the tip sits this deep in the foam
-            self.c[k] = (contact.x, contact.y, -self.compliance * contact.force_n)
-        self.phase[k] = phase
-        self.n = k + 1
-
-    def arrays(self) -> dict:
-        n = self.n
-        return {"t": self.t[:n], "p_e": self.p_e[:n], "R_e": self.R_e[:n], "c": self.c[:n],
-                "ok": self.ok[:n], "phase": self.phase[:n]}
-
-
 def chain_error(samples: dict, e_R_s: np.ndarray, r_es: np.ndarray, phases: tuple[str, ...],
                 filter_samples: int) -> dict:
     """How far the calibrated chain's contact point wanders in the world (it must not)."""
@@ -430,7 +383,7 @@ class Verification(TickLoop):
                  robot_profile: RobotProfile, sensor_profile: SensorProfile,
                  procedure: ProcedureProfile, recorder: Recorder | None = None,
                  reporter: Reporter | None = None, arm: ArmModel | None = None) -> None:
-        self.log = _Samples(sensor_profile.compliance_m_per_n)
+        self.log = Capture(sensor_profile, cap=1 << 14)  # verify's samples: its sink
         super().__init__(robot, sensor, robot_profile, sensor_profile, procedure, self.log,
                          recorder=recorder, reporter=reporter, arm=arm)
         check_translation(frame.translation)  # a frame built in Python skipped load()
@@ -447,6 +400,7 @@ class Verification(TickLoop):
     # ------------------------------------------------------------------ the loop's hooks
 
     def _summary(self, prim: Primitive, observed: dict) -> dict:
+        observed = {"phase": Phase(prim.name).value, **observed}
         if isinstance(prim, (PivotTest, TrackingTest)):
             observed.update(prim.summary())
         return observed
@@ -461,7 +415,7 @@ class Verification(TickLoop):
         try:
             self._execute(self._sequence)
         except ContactLost as exc:
-            if self.log.current in (Phase.GOTO, Phase.PIVOT, Phase.TRACK):
+            if self.log.phase in (Phase.GOTO, Phase.PIVOT, Phase.TRACK):
                 # the servo presses along the frame's normal: a frame far off slides off the tip
                 raise ContactLost(f"{exc}. During verify this usually means the tool frame is far "
                                   "off (the servo presses along its normal): calibrate again") from None
