@@ -16,12 +16,11 @@ import json
 import os
 import signal
 import subprocess
-import sys
-import threading
 import time
 
 import numpy as np
 import pytest
+from _cell_process import ENTRY, CellProcess
 
 from tactcal.devices import ControlMode, DeviceContext, DeviceError, SafetyStop
 from tactcal.profile import load_robot
@@ -31,38 +30,15 @@ pytest.importorskip("pylibfranka")
 pytest.importorskip("franky_sim")
 pytest.importorskip("mujoco")
 
-ENTRY = [sys.executable, "-c", "from tactcal.cli import main; main()"]
 
-
-class Cell:
+class Cell(CellProcess):
     """``tactcal sim cell --robot-profile fr3`` as a child process."""
 
     def __init__(self, seed: int = 3, *settings: str) -> None:
-        args = [*ENTRY, "sim", "cell", "--robot-profile", "fr3", "--seed", str(seed)]
+        args = ["--robot-profile", "fr3", "--seed", str(seed)]
         for s in settings:
             args += ["--emulator-set", f"robot.{s}"]
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
-        self.err: list[str] = []
-        threading.Thread(target=lambda: self.err.extend(self.proc.stderr), daemon=True).start()
-        line = self.proc.stdout.readline()
-        if not line:
-            self.proc.wait(timeout=30)
-            raise AssertionError("the cell did not start: " + "".join(self.err))
-        self.hello = json.loads(line)
-        self.final: dict = {}
-
-    @property
-    def url(self) -> str:
-        return self.hello["robot_url"]
-
-    def stop(self) -> dict:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            out, _ = self.proc.communicate(timeout=60)
-            lines = [ln for ln in out.splitlines() if ln.strip()]
-            self.final = json.loads(lines[-1]) if lines else {}
-        return self.final
+        super().__init__(*args)
 
 
 def _robot(url: str, **settings):
@@ -171,8 +147,7 @@ def test_a_lost_link_is_a_safe_stop():
         for _ in range(50):
             st = r.read()
             r.command(st.q_cmd)
-        c.proc.kill()  # the server is gone at once, as a pulled cable
-        c.proc.wait(timeout=30)
+        c.kill()  # the server is gone at once, as a pulled cable
         t0 = time.monotonic()
         with pytest.raises(SafetyStop, match="connection to the robot .* was lost"):
             for _ in range(10000):

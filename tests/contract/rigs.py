@@ -8,18 +8,15 @@ simulated world, and open the family's driver on the URL the emulator gives.
 
 from __future__ import annotations
 
-import json
 import os
-import signal
-import subprocess
 import sys
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _cell_process import CellProcess
 
 from tactcal.devices import ControlMode, DeviceContext, EmulatorOptions
 from tactcal.profile import load_robot, load_sensor
@@ -137,45 +134,16 @@ class EmulatedRobot:
                         known=self.known)
 
 
-class ChildCell:
+class ChildCell(CellProcess):
     """``tactcal sim cell --robot-only`` in a child process: the robot family's emulator as
-    another computer. For a family whose driver blocks the interpreter while it waits for the
-    robot (pylibfranka holds the lock in libfranka's receive), an emulator in the test's own
-    process would never be served."""
+    another computer (:class:`CellProcess`)."""
 
     def __init__(self, family: str, robot_profile: str, settings: dict) -> None:
-        args = [sys.executable, "-c", "from tactcal.cli import main; main()", "sim", "cell",
-                "--robot-only", "--robot-family", family, "--profile", robot_profile,
+        args = ["--robot-only", "--robot-family", family, "--profile", robot_profile,
                 "--seed", "3", "--sim-noise", "none", "--parent-pid", str(os.getpid())]
         for key, value in settings.items():
             args += ["--emulator-set", f"robot.{key}={value}"]
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
-        self.err: list[str] = []
-        threading.Thread(target=lambda: self.err.extend(self.proc.stderr), daemon=True).start()
-        line = self.proc.stdout.readline()
-        if not line:
-            self.proc.wait(timeout=30)
-            raise AssertionError(f"the {family} cell did not start: " + "".join(self.err))
-        self.url = json.loads(line)["robot_url"]
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def kill(self) -> None:
-        """Gone at once, as a pulled cable."""
-        if self.alive:
-            self.proc.kill()
-        self.proc.wait(timeout=30)
-
-    def stop(self) -> None:
-        if self.alive:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.communicate(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.kill()
+        super().__init__(*args, what=f"the {family} cell")
 
 
 class ChildCellRobot:
