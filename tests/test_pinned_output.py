@@ -11,7 +11,9 @@ estimate's last digits) and the grasp test's candidate splits (c2f7e5a: the qual
 consistency figures) and active exploration (the run's motions chosen by what they teach: every
 digit) and the retreat covering its whole distance (the answers' robot time; the frame as it
 was), and a phase's clock starting when the mode switch before it is done (the answers' phase
-durations; the frame as it was); the device families and the stage folders left them as they were.
+durations; the frame as it was), and the grasp test under two models of the sensor's delay
+and the pitch scale, each at half the false-alarm rate (the quality's consistency figures);
+the device families and the stage folders left them as they were.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import pytest
 import yaml
 
 FRAME = "0f058be47af03f3e84a111938af6b47cad431c783715bdc740782e1637a662ed"
-QUALITY = "4f76ffcd059356cbfa74cfeb023b14c4218bb370bf7b819ca7a13def909ac423"
+QUALITY = "47359927bfd99e0a30cc8388127bf3695a0f78e19b107ba9d84ae63af013a064"
 SIM_JSON = "6ce47a977cee32cfceb950d5485847234089e3fb1e9b53ae2228eecc8e31ea11"
 REPLAY_JSON = "322c1a27cef3ea7a92d271de8caa052f725c279b34c17348c4d5a3e66c9badb2"
 # what differs from one run to the next, or with the machine's paths
