@@ -105,6 +105,32 @@ class ArmModel:
         return dls_velocity(J, q, twist, damping, q_rest, k_rest)
 
 
+class FlangePose:
+    """``q -> g_T_e`` of a robot profile, as a value: it pickles as the profile's settings and
+    folder (the profile's model is made at run time: it does not pickle), and builds its
+    :class:`ArmModel` on its first call, where it is called (a recording's writer, in its
+    thread or its process: Pinocchio data is not shared with the control loop)."""
+
+    def __init__(self, profile: RobotProfile) -> None:
+        self.profile = profile
+        self._arm: ArmModel | None = None
+
+    def __getstate__(self) -> dict:
+        return {"robot": self.profile.model_dump(), "dir": self.profile._dir}
+
+    def __setstate__(self, state: dict) -> None:
+        from tactcal.profile import validate_profile
+
+        self.profile = validate_profile("robot", state["robot"])
+        object.__setattr__(self.profile, "_dir", state["dir"])  # as the loader sets it
+        self._arm = None
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        if self._arm is None:
+            self._arm = ArmModel(self.profile)
+        return self._arm.fk(q)
+
+
 def dls_velocity(J: np.ndarray, q: np.ndarray, twist: np.ndarray, damping: float = 0.02,
                  q_rest: np.ndarray | None = None, k_rest: float = 0.2) -> np.ndarray:
     """Joint velocity for a flange twist ``(v, w)`` by damped least squares.

@@ -100,10 +100,11 @@ def test_a_device_that_fails_to_open_leaves_no_stub_and_replaces_nothing(tmp_pat
     assert [p.name for p in tmp_path.iterdir()] == (["run.mcap"] if force else [])
 
 
-def test_a_recording_takes_its_name_with_the_runs_first_data(tmp_path):
+@pytest.mark.parametrize("process", [False, True], ids=["thread", "process"])
+def test_a_recording_takes_its_name_with_the_runs_first_data(tmp_path, process):
     rec_path = tmp_path / "run.mcap"
     rec_path.write_bytes(b"earlier")
-    rec = McapRecorder(rec_path, force=True)
+    rec = McapRecorder(rec_path, force=True, process=process)
     try:
         assert rec_path.read_bytes() == b"earlier"  # nothing of this run yet
         _ticks(rec, 3)
@@ -118,11 +119,12 @@ def test_a_recording_takes_its_name_with_the_runs_first_data(tmp_path):
 
 # ------------------------------------------------------------------ 9: removed mid-run
 
+@pytest.mark.parametrize("process", [False, True], ids=["thread", "process"])
 @pytest.mark.parametrize("what", ["file", "directory"])
-def test_a_recording_removed_during_the_run_is_said_to_be_lost(tmp_path, what):
+def test_a_recording_removed_during_the_run_is_said_to_be_lost(tmp_path, what, process):
     folder = tmp_path / "sessions"
     rec_path = folder / "run.mcap"
-    rec = McapRecorder(rec_path, flush_interval_s=0.05)
+    rec = McapRecorder(rec_path, flush_interval_s=0.05, process=process)
     _ticks(rec, 50)
     t_end = time.monotonic() + 5
     while not rec_path.exists() and time.monotonic() < t_end:
@@ -144,9 +146,10 @@ def test_a_recording_removed_during_the_run_is_said_to_be_lost(tmp_path, what):
     assert rec.path is None  # not printed nor written into provenance as if it were there
 
 
-def test_a_recording_replaced_by_another_file_is_said_at_close(tmp_path):
+@pytest.mark.parametrize("process", [False, True], ids=["thread", "process"])
+def test_a_recording_replaced_by_another_file_is_said_at_close(tmp_path, process):
     rec_path = tmp_path / "run.mcap"
-    rec = McapRecorder(rec_path, flush_interval_s=10.0)
+    rec = McapRecorder(rec_path, flush_interval_s=10.0, process=process)
     _ticks(rec, 5)
     t_end = time.monotonic() + 5
     while not rec_path.exists() and time.monotonic() < t_end:
@@ -161,12 +164,13 @@ def test_a_recording_replaced_by_another_file_is_said_at_close(tmp_path):
 
 # ------------------------------------------------------------------ 13: name collisions
 
-def test_two_runs_started_in_the_same_second_both_keep_their_recording(tmp_path):
+@pytest.mark.parametrize("process", [False, True], ids=["thread", "process"])
+def test_two_runs_started_in_the_same_second_both_keep_their_recording(tmp_path, process):
     now = __import__("datetime").datetime(2026, 12, 22, 9, 0, 0)
     a_path = default_session_path("calibrate", tmp_path, now)
     b_path = default_session_path("calibrate", tmp_path, now)
     assert a_path == b_path  # neither has data yet: the same name is free for both
-    a, b = McapRecorder(a_path), McapRecorder(b_path)
+    a, b = McapRecorder(a_path, process=process), McapRecorder(b_path, process=process)
     _ticks(a, 4)
     _ticks(b, 6)
     a.close()

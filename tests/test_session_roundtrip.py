@@ -245,7 +245,7 @@ def test_writer_failure_is_reported_at_close(tmp_path, monkeypatch):
     def broken(item):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(rec, "_write", broken)
+    monkeypatch.setattr(rec._state, "_write", broken)  # the writing thread's
     rec.tick(RobotState(0.0, 0.0, np.zeros(2), np.zeros(2)), None, None, "x")
     from tactcal.recording import RecordingError
     with pytest.raises(RecordingError, match="No space left"):

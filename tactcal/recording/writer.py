@@ -3,12 +3,13 @@
 One run, one ``.mcap`` file; its channels are :mod:`tactcal.recording.channels`. Log
 times are wall-clock (UTC); the run's own clock stays in the messages.
 
-Crash safety: the recorder's calls only enqueue; a writer thread encodes and
-closes an MCAP chunk at least every ``flush_interval_s`` (0.2 s) of wall time,
-then fsyncs. A crash or power cut loses what was queued or in the open chunk:
-at most about ``flush_interval_s`` plus one fsync. Shorter chunks compress
-worse and cost one fsync each; 0.2 s keeps the loss under a quarter of a
-second at about five small writes a second.
+Crash safety: the recorder's calls only enqueue; a writer (a thread, or a child process:
+:mod:`tactcal.recording.writer_process`) encodes and closes an MCAP chunk at least every
+``flush_interval_s`` (0.2 s) of wall time, then fsyncs. A crash or power cut loses what was
+queued or in the open chunk: at most about ``flush_interval_s`` plus one fsync. Shorter
+chunks compress worse and cost one fsync each; 0.2 s keeps the loss under a quarter of a
+second at about five small writes a second. A writer process outlives a crash of the run's
+own: it sees its input end and closes the file with what it was handed.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import time
 from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
@@ -63,6 +64,7 @@ from tactcal.recording.tftree import quat_xyzw as _quat_xyzw
 if TYPE_CHECKING:
     from tactcal.profile import RobotProfile
     from tactcal.recording.live_view import LiveView
+    from tactcal.recording.writer_process import WriterProcess
     from tactcal.result.toolframe import ToolFrame
     from tactcal.result.urdf_export import PadBox
 
@@ -70,6 +72,7 @@ TF_INTERVAL_S = 0.02  # /tf at 50 Hz of the run's clock: smooth in a 3D view, 1/
 _DISPLAY_MIN_SPAN = 64  # raw counts: a flat, unloaded frame stays dark in the display image
 FLUSH_INTERVAL_S = 0.2
 _CHUNK_CAP = 8 << 20  # bytes: a size cap besides the time-based flush
+_COMPRESSION = {"zstd": "ZSTD", "lz4": "LZ4", "none": "NONE"}  # mcap's CompressionType names
 
 
 # --------------------------------------------------------------------------- JSON
@@ -174,18 +177,23 @@ class _Lost(Exception):
 class McapRecorder:
     """The :class:`tactcal.recording.Recorder` that writes one MCAP file.
 
-    Every call only copies its arguments and enqueues them; a writer thread
-    encodes, chunks, compresses and fsyncs. If writing fails the recorder goes
-    quiet (the run goes on) and :meth:`close` raises :class:`RecordingError`;
-    ``failure`` says why meanwhile.
+    Every call only copies its arguments and enqueues them; a writer encodes, chunks,
+    compresses and fsyncs: a thread of this process, or with ``process`` a child process
+    (:mod:`tactcal.recording.writer_process`), so that the encoding does not hold the
+    interpreter lock the control loop needs. Both write the same bytes. If writing fails the
+    recorder goes quiet (the run goes on) and :meth:`close` raises :class:`RecordingError`;
+    ``failure`` says why meanwhile. A writer process that ends before the run closes it is
+    such a failure: the file keeps what it had flushed, and the error says so.
 
     ``joint_names`` label ``/joint_states`` (otherwise taken from the
     metadata's ``robot.joints`` or numbered). ``flange_pose(q) -> 4x4`` gives
-    ``/flange_pose``; pass a callable with kinematics of its own (it runs on
-    the writer thread; Pinocchio data is not shareable with the control
-    loop). A driver's own ``extra['msr_cart_pos']`` (12 floats, 3 x 4 row
-    major, FRI) is preferred where present. ``tool``: the tool frame a run uses
-    (verify, track-edge), on ``/tf_static`` and in ``/robot_description`` from the start.
+    ``/flange_pose``; pass a callable with kinematics of its own (it runs where the writer
+    runs; Pinocchio data is not shareable with the control loop; with ``process`` it must
+    pickle, as :class:`tactcal.kinematics.FlangePose` does). A driver's own
+    ``extra['msr_cart_pos']`` (12 floats, 3 x 4 row major, FRI) is preferred where present.
+    ``tool``: the tool frame a run uses (verify, track-edge), on ``/tf_static`` and in
+    ``/robot_description`` from the start. ``live``: a live view handed every message (in
+    this process: a recorder with one writes from a thread).
 
     The file is written under a hidden temporary name beside ``path`` and takes ``path`` with
     the run's first tick or event: a run whose devices fail to open leaves no stub, and with
@@ -201,27 +209,13 @@ class McapRecorder:
                  flush_interval_s: float = FLUSH_INTERVAL_S, fsync: bool = True,
                  compression: str = "zstd", robot: RobotProfile | None = None,
                  tool: ToolFrame | None = None, pad: PadBox | None = None,
-                 live: LiveView | None = None) -> None:
-        from mcap.writer import CompressionType
-        from mcap.writer import __version__ as mcap_version
-
-        from tactcal.recording.mcap_packed import PackedWriter
-
+                 live: LiveView | None = None, process: bool = False) -> None:
         target = Path(path)
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression: one of {sorted(_COMPRESSION)}")
         # frame ids are links of the robot's URDF: its root, the flange, tactile_tool
-        self._urdf_path = robot.urdf_path() if robot is not None else None
-        urdf_text = self._urdf_path.read_text() if self._urdf_path is not None else None
-        self._urdf_text = urdf_text
-        self._base = _root_link(urdf_text) if urdf_text else "world"
-        self._flange = robot.flange_link if robot is not None else "flange"
-        self._pad = pad
-        # every message written is also handed to the live view, from the writer thread; a
-        # view that fails is dropped (the recording goes on) and live_problem says why
-        self._live = live
-        self.live_problem: str | None = None
-        self._tree: TfTree | None = None  # made on the first tick, when the joint names are known
-        # /tf_static's transforms (the URDF's fixed joints, then the tool), all in each message
-        self._static: list[Transform] = TfTree(urdf_text, []).fixed if urdf_text else []
+        urdf_path = robot.urdf_path() if robot is not None else None
+        urdf_text = urdf_path.read_text() if urdf_path is not None else None
         check_writable(target, force, "--force-record")
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -230,40 +224,39 @@ class McapRecorder:
             umask = os.umask(0)
             os.umask(umask)
             os.fchmod(fd, 0o666 & ~umask)  # as open() would: mkstemp makes files 0600
-            self._fh = os.fdopen(fd, "wb")  # closed by the thread
         except OSError as exc:
             raise InputError(f"cannot write recording {target}: {exc.strerror or exc}") from None
-        self._tmp: Path | None = Path(tmp)  # until the file takes its name
-        self._target = target
-        self._force = force
-        self.note = ""  # the name was taken meanwhile: which one this recording has instead
-        self.path: str | None = str(target)
-        self._joint_names = list(joint_names) if joint_names else None
+        self._closed = False
+        self.n_ticks = 0
+        self._last_seq: int | None = None
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
         # log times: the wall clock (UTC) at the start, advanced by the run's own clock, whose
         # float seconds stay in the messages
-        self._wall0_ns = time.time_ns()
-        self._host0_ns: int | None = None
-        self._next_tf = -math.inf
-        self._display_span = _DISPLAY_MIN_SPAN
-        self._display_base: np.ndarray | None = None
-        self._flange_pose = flange_pose
-        self._interval = flush_interval_s
-        self._fsync = fsync
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._last_seq: int | None = None
-        self._closed = False
-        self.failure: str | None = None
-        self.lost = False
-        self.n_ticks = 0
-        self._writer = PackedWriter(self._fh, chunk_size=_CHUNK_CAP, compression={
-            "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-            "none": CompressionType.NONE}[compression])
-        self._writer.start(profile="ros2", library=f"tactcal/{__version__} mcap-python/{mcap_version}")
-        self._channels = self._register()
-        self._seq: dict[str, int] = dict.fromkeys(self._channels, 0)
-        self._log_ns = self._wall0_ns
-        self._first_ns: int | None = None  # the rosbag2 record's span
-        self._last_ns = self._wall0_ns
+        config = {"tmp": tmp, "target": str(target), "force": force,
+                  "joint_names": list(joint_names) if joint_names else None,
+                  "flange_pose": flange_pose, "flush_interval_s": flush_interval_s,
+                  "fsync": fsync, "compression": compression, "urdf_path": urdf_path,
+                  "urdf_text": urdf_text,
+                  "flange": robot.flange_link if robot is not None else "flange", "pad": pad,
+                  "wall0_ns": time.time_ns()}
+        self._child: WriterProcess | None = None
+        self._thread: threading.Thread
+        if process and live is None:
+            from tactcal.recording.writer_process import NoWriterProcess, WriterProcess
+
+            try:
+                self._child = WriterProcess(fd, config, self._queue)
+            except NoWriterProcess:  # this process writes, as without ``process``
+                self._child = None
+        if self._child is not None:
+            self._state: Writing | WriterState = self._child.state
+            self._thread = threading.Thread(target=self._child.feed, name="tactcal-recorder",
+                                            daemon=True)
+        else:
+            writing = Writing(os.fdopen(fd, "wb"), live=live, **config)  # closed by the thread
+            self._state = writing
+            self._thread = threading.Thread(target=writing.run, args=(self._queue.get,),
+                                            name="tactcal-recorder", daemon=True)
         self._enqueue(("meta", _json_bytes({"recording": {
             "format": FORMAT, "format_version": FORMAT_VERSION, "tactcal_version": __version__,
             "created_unix": time.time(), "flush_interval_s": flush_interval_s}})))
@@ -272,24 +265,29 @@ class McapRecorder:
         elif urdf_text:
             self._enqueue(("description", urdf_text))
             self._enqueue(("static",))
-        self._thread = threading.Thread(target=self._run, name="tactcal-recorder", daemon=True)
         self._thread.start()
 
-    def _register(self) -> dict[str, int]:
-        w = self._writer
-        ids: dict[str, int] = {}
-        schema_ids: dict[str, int] = {}
-        for topic, msg, latched in CHANNELS:
-            if msg.name not in schema_ids:
-                schema_ids[msg.name] = w.register_schema(msg.name, "ros2msg", msg.schema().encode())
-            meta = {"offered_qos_profiles": LATCHED_QOS if latched else ""}
-            if topic == TOPIC_TRUTH:
-                meta["estimators_read"] = "never"
-            ids[topic] = w.register_channel(topic, "cdr", schema_ids[msg.name], meta)
-            if self._live is not None:
-                self._live.add_channel(topic, msg.name, "ros2msg", msg.schema().encode(), "cdr",
-                                       meta)
-        return ids
+    # the writer's state, as it last said (a writer process: as it last reported)
+    @property
+    def failure(self) -> str | None:
+        return self._state.failure
+
+    @property
+    def lost(self) -> bool:
+        return self._state.lost
+
+    @property
+    def note(self) -> str:
+        """Another run took the recording's name meanwhile: which one this recording has."""
+        return self._state.note
+
+    @property
+    def path(self) -> str | None:
+        return self._state.path
+
+    @property
+    def live_problem(self) -> str | None:
+        return self._state.live_problem
 
     # ----------------------------------------------------------------- Recorder protocol
 
@@ -343,18 +341,14 @@ class McapRecorder:
                     self._thread.join()
                 except KeyboardInterrupt as exc:  # a stop signal: the footer first, then it
                     stop = exc
-            if self._tmp is not None:  # no tick, no event: nothing of the run to keep
-                self._tmp.unlink(missing_ok=True)
-                self._tmp = None
-                self.path = None
-            if self.lost:
-                self.path = None
+            if self._child is not None:
+                stop = self._child.finish() or stop
             if stop is not None:
                 raise stop
         if self.failure is not None:
             if self.lost:
                 raise RecordingError(f"recording {self.failure}")
-            raise RecordingError(f"recording {self._target}: {self.failure}")
+            raise RecordingError(f"recording {self.path or self._state.target}: {self.failure}")
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -366,10 +360,97 @@ class McapRecorder:
         if self.failure is None and not self._closed:
             self._queue.put(item)
 
-    # ----------------------------------------------------------------- writer thread
 
-    def _run(self) -> None:
-        get = self._queue.get
+class WriterState:
+    """What a writer says of its recording (a :class:`Writing` has the same attributes)."""
+
+    def __init__(self, target: str) -> None:
+        self.target = target  # the name the recording was asked for
+        self.path: str | None = target  # the one it has (None: no recording)
+        self.note = ""
+        self.failure: str | None = None
+        self.lost = False
+        self.live_problem: str | None = None
+        self.published = False  # the file has its name (it holds a tick or an event)
+
+    def said(self) -> dict:
+        return {k: getattr(self, k) for k in ("target", "path", "note", "failure", "lost",
+                                              "live_problem", "published")}
+
+
+class Writing(WriterState):
+    """The writing itself: encodes what the recorder enqueued, chunks, compresses, fsyncs.
+    :meth:`run` is the writer thread's (or the writer process's) loop; ``report`` is told
+    when the state a recorder shows changes (the file took its name, writing failed, done)."""
+
+    def __init__(self, fh: BinaryIO, *, tmp: str, target: str, force: bool,
+                 joint_names: list[str] | None,
+                 flange_pose: Callable[[np.ndarray], np.ndarray] | None,
+                 flush_interval_s: float, fsync: bool, compression: str,
+                 urdf_path: Path | None, urdf_text: str | None, flange: str,
+                 pad: PadBox | None, wall0_ns: int, live: LiveView | None = None,
+                 report: Callable[[WriterState], None] | None = None) -> None:
+        from mcap.writer import CompressionType
+        from mcap.writer import __version__ as mcap_version
+
+        from tactcal.recording.mcap_packed import PackedWriter
+
+        super().__init__(target)
+        self._fh = fh
+        self._report = report
+        self._urdf_path = urdf_path
+        self._urdf_text = urdf_text
+        self._base = _root_link(urdf_text) if urdf_text else "world"
+        self._flange = flange
+        self._pad = pad
+        # every message written is also handed to the live view, from the writer thread; a
+        # view that fails is dropped (the recording goes on) and live_problem says why
+        self._live = live
+        self._tree: TfTree | None = None  # made on the first tick, when the joint names are known
+        # /tf_static's transforms (the URDF's fixed joints, then the tool), all in each message
+        self._static: list[Transform] = TfTree(urdf_text, []).fixed if urdf_text else []
+        self._tmp: Path | None = Path(tmp)  # until the file takes its name
+        self._target = Path(target)
+        self._force = force
+        self._joint_names = joint_names
+        self._wall0_ns = wall0_ns
+        self._host0_ns: int | None = None
+        self._next_tf = -math.inf
+        self._display_span = _DISPLAY_MIN_SPAN
+        self._display_base: np.ndarray | None = None
+        self._flange_pose = flange_pose
+        self._interval = flush_interval_s
+        self._fsync = fsync
+        self._writer = PackedWriter(self._fh, chunk_size=_CHUNK_CAP,
+                                    compression=CompressionType[_COMPRESSION[compression]])
+        self._writer.start(profile="ros2", library=f"tactcal/{__version__} mcap-python/{mcap_version}")
+        self._channels = self._register()
+        self._seq: dict[str, int] = dict.fromkeys(self._channels, 0)
+        self._log_ns = self._wall0_ns
+        self._first_ns: int | None = None  # the rosbag2 record's span
+        self._last_ns = self._wall0_ns
+
+    def _register(self) -> dict[str, int]:
+        w = self._writer
+        ids: dict[str, int] = {}
+        schema_ids: dict[str, int] = {}
+        for topic, msg, latched in CHANNELS:
+            if msg.name not in schema_ids:
+                schema_ids[msg.name] = w.register_schema(msg.name, "ros2msg", msg.schema().encode())
+            meta = {"offered_qos_profiles": LATCHED_QOS if latched else ""}
+            if topic == TOPIC_TRUTH:
+                meta["estimators_read"] = "never"
+            ids[topic] = w.register_channel(topic, "cdr", schema_ids[msg.name], meta)
+            if self._live is not None:
+                self._live.add_channel(topic, msg.name, "ros2msg", msg.schema().encode(), "cdr",
+                                       meta)
+        return ids
+
+    # ----------------------------------------------------------------- the writer's loop
+
+    def run(self, get: Callable[..., tuple]) -> None:
+        """Write what ``get`` (a queue's, with a ``timeout``) hands out, up to ``("close",)``.
+        The state is reported when writing fails and when done."""
         dirty_since: float | None = None
         item: tuple | None = None
         try:
@@ -398,16 +479,23 @@ class McapRecorder:
             self._check_still_there(at_close=True)
         except Exception as exc:  # reported by close(), the run goes on
             self.failure = str(exc) if isinstance(exc, _Lost) else f"{type(exc).__name__}: {exc}"
+            if self._report is not None:
+                self._report(self)
             while not (item is not None and item[0] == "close"):  # drop the rest until close()
-                try:
-                    item = get(timeout=0.5)
-                except queue.Empty:
-                    item = ("close",) if self._closed else None
+                item = get()
         finally:
             try:
                 self._fh.close()
             except OSError:
                 pass
+            if self._tmp is not None:  # no tick, no event: nothing of the run to keep
+                self._tmp.unlink(missing_ok=True)
+                self._tmp = None
+                self.path = None
+            if self.lost:
+                self.path = None
+            if self._report is not None:
+                self._report(self)
 
     def _rosbag2_record(self) -> None:
         """The MCAP metadata record rosbag2's MCAP writer adds at the end (name ``rosbag2``):
@@ -473,6 +561,9 @@ class McapRecorder:
                          f"recording is {target}")
         self._target = target
         self.path = str(target)
+        self.published = True
+        if self._report is not None:
+            self._report(self)
 
     def _check_still_there(self, at_close: bool = False) -> None:
         """A recording removed (or its directory) or replaced during the run is lost: said, not

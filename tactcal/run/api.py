@@ -146,15 +146,16 @@ def open_recording(path: str | Path, force_record: bool, setup: Setup, command: 
     in simulation, the truth in its own channel that no estimator reads. ``force_record``
     replaces an existing file (a recording is a run's only copy: never by default). ``tool``:
     the frame a run uses (verify, track-edge), on /tf_static and /robot_description."""
-    from tactcal.kinematics import ArmModel
+    from tactcal.kinematics import FlangePose
     from tactcal.recording import McapRecorder
     from tactcal.result.urdf_export import PadBox
 
-    # the URDF with the tool carries the pad, as export-urdf's default writes it
+    # the URDF with the tool carries the pad, as export-urdf's default writes it; the
+    # encoding in a process of its own, off the interpreter lock the control loop needs
     rec = McapRecorder(path, force=force_record, joint_names=setup.robot_profile.joints,
-                       flange_pose=ArmModel(setup.robot_profile).fk, robot=setup.robot_profile,
+                       flange_pose=FlangePose(setup.robot_profile), robot=setup.robot_profile,
                        tool=tool, pad=PadBox.from_sensor(setup.sensor_profile),
-                       live=setup.live)
+                       live=setup.live, process=True)
     sim = setup.simulation
     rec.metadata({
         "command": command, "tactcal_version": __version__,
