@@ -174,10 +174,12 @@ def test_a_full_disk_under_the_recording_keeps_the_calibration(tmp_path):
                                     "--record", str(rec)], tmp_path)
         try:
             _wait(proc, seen, lines)
-            # a loaded machine can reach EP1 before the recorder's first chunk is on disk:
-            # fill the disk once something is there, so a readable prefix exists
+            # a loaded machine can reach EP1 before the recorder's first chunk is on disk (its
+            # writer process may not even have named the file yet): fill the disk once
+            # something is there, so a readable prefix exists
             t_end = time.monotonic() + 60
-            while rec.stat().st_size == 0 and time.monotonic() < t_end and proc.poll() is None:
+            while ((not rec.exists() or rec.stat().st_size == 0) and time.monotonic() < t_end
+                   and proc.poll() is None):
                 time.sleep(0.05)
             _fill(fs)  # the disk is full from EP1 on
             code = proc.wait(timeout=180)

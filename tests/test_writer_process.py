@@ -4,6 +4,7 @@ stop signal at the terminal that leaves it alone, a run that dies leaving a comp
 
 from __future__ import annotations
 
+import operator
 import os
 import signal
 import subprocess
@@ -135,7 +136,8 @@ def test_a_stop_signal_at_the_terminal_does_not_reach_the_writer_process(tmp_pat
     assert os.getsid(pid) != os.getsid(0)  # a session of its own: not the terminal's group
     _ticks(rec, 20)
     _wait(lambda: path.exists())
-    os.kill(pid, signal.SIGINT)  # sent to it alone, it is ignored too
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # sent to it alone: ignored too
+        os.kill(pid, sig)
     _ticks(rec, 20, t0=1.0)
     rec.close()
     assert open_session(path).n_ticks == 40
@@ -169,3 +171,39 @@ def test_settings_that_do_not_pickle_are_written_from_a_thread(tmp_path):
     _ticks(rec, 3)
     rec.close()
     assert open_session(path).n_ticks == 3
+
+
+class _FailsOnArrival:
+    """Pickles, but its unpickling raises (in the writer process)."""
+
+    def __reduce__(self):
+        return (operator.truediv, (1, 0))
+
+
+def test_a_record_the_writer_process_cannot_read_is_said_at_close(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = McapRecorder(path, process=True)
+    _ticks(rec, 5)
+    _wait(lambda: path.exists())
+    rec.tool_frame(ToolFrame(T=np.eye(4), parent_frame="flange",
+                             provenance={"x": _FailsOnArrival()}))
+    time.sleep(0.1)
+    _ticks(rec, 5, t0=1.0)
+    with pytest.raises(RecordingError, match=r"its writer process could not read the run's "
+                                             r"records \(ZeroDivisionError"):
+        rec.close()
+    assert open_session(path).n_ticks == 5  # closed whole, with what came before
+
+
+def test_a_record_that_does_not_pickle_is_said_at_close(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = McapRecorder(path, process=True)
+    _ticks(rec, 5)
+    _wait(lambda: path.exists())
+    rec.tool_frame(ToolFrame(T=np.eye(4), parent_frame="flange", provenance={"f": lambda: 0}))
+    time.sleep(0.1)
+    _ticks(rec, 5, t0=1.0)
+    with pytest.raises(RecordingError, match="a record could not be handed to its writer "
+                                             "process"):
+        rec.close()
+    assert open_session(path).n_ticks == 5

@@ -676,6 +676,11 @@ class Writing(WriterState):
             self._put(TOPIC_EVENTS, self._wall(item[1]), item[2])
         elif kind == "truth":
             self._put(TOPIC_TRUTH, self._log_ns, cdr.SIM_TRUTH.encode(item[1].decode()))
+        elif kind == "unreadable":  # a writer process's input ends here: the file is closed whole
+            self.failure = (f"its writer process could not read the run's records ({item[1]}): "
+                            "the file holds the run up to that point")
+            if self._report is not None:
+                self._report(self)
 
     def _display(self, raw: np.ndarray) -> np.ndarray:
         """The raw grid scaled to its range for the eye (mono8): 12-bit readings in a 16-bit

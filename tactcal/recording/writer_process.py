@@ -8,10 +8,12 @@ its standard input; the child says how its recording stands (its
 :class:`~tactcal.recording.writer.WriterState`: the name taken, a failure, done) through a
 pipe of its own. A length-prefixed pickle frames each message both ways.
 
-The child has a session of its own: a Ctrl-C at the terminal reaches the run only, which
-stops safely and then closes the recording. A child that ends before the run closes it is
-a failure of the recording, said at close with what was lost; a run that dies leaves the
-child its input's end, on which it closes the file as it would at close.
+The child has a session of its own, and ignores the stop signals: a Ctrl-C at the terminal
+reaches the run only, and a stop sent to all of a service's processes leaves the child
+writing while the run stops safely and then closes the recording. A child that ends before
+the run closes it is a failure of the recording, said at close with what was lost; a run
+that dies leaves the child its input's end, on which it closes the file as it would at
+close.
 """
 
 from __future__ import annotations
@@ -101,26 +103,39 @@ class WriterProcess:
         """Send the settings, then the run's items in batches, up to and with the close."""
         pipe = self._proc.stdin
         assert pipe is not None
-        alive = self._send(pipe.fileno(), self._config)
-        get = self._items.get
-        while True:
-            batch = [get()]
-            while len(batch) < _BATCH:
-                try:
-                    batch.append(get(block=False))
-                except queue.Empty:
-                    break
-            closing = any(item[0] == "close" for item in batch)
-            if alive:
-                alive = self._send(pipe.fileno(), _frame(batch))
-            self._poll()
-            if closing:
-                break
-            time.sleep(_SEND_PAUSE_S)
         try:
-            pipe.close()  # the child's end of input: it closes the file
-        except OSError:
-            pass
+            alive = self._send(pipe.fileno(), self._config)
+            get = self._items.get
+            while True:
+                batch = [get()]
+                while len(batch) < _BATCH:
+                    try:
+                        batch.append(get(block=False))
+                    except queue.Empty:
+                        break
+                closing = any(item[0] == "close" for item in batch)
+                if alive:
+                    alive = self._send_batch(pipe.fileno(), batch)
+                self._poll()
+                if closing:
+                    break
+                time.sleep(_SEND_PAUSE_S)
+        finally:  # whatever happened here, the child's input ends: it closes the file
+            try:
+                pipe.close()
+            except OSError:
+                pass
+
+    def _send_batch(self, fd: int, batch: list[tuple]) -> bool:
+        try:
+            data = _frame(batch)
+        except Exception as exc:  # a record that does not pickle: nothing after it is sent
+            if self.state.failure is None:
+                self.state.failure = (f"a record could not be handed to its writer process "
+                                      f"({type(exc).__name__}: {exc}): the file holds the run "
+                                      "up to that point")
+            return False
+        return self._send(fd, data)
 
     def _send(self, fd: int, data: bytes) -> bool:
         try:
@@ -184,7 +199,11 @@ class WriterProcess:
 
 def main(argv: list[str]) -> int:
     """The child: write the recording the settings on standard input describe."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the run stops first, then closes us
+    # the stop signals a run stops safely on (tactcal.run.stopsignals), sent to a whole
+    # service's processes at once, say: the run stops first, then ends our input
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT, signal.SIGUSR1,
+                signal.SIGUSR2):
+        signal.signal(sig, signal.SIG_IGN)
     fd, status_fd = int(argv[0]), int(argv[1])
     config = _read_frame(0)
     if config is None:  # the run ended before it sent the settings
@@ -209,10 +228,14 @@ def main(argv: list[str]) -> int:
     items: queue.SimpleQueue = queue.SimpleQueue()
 
     def read() -> None:
-        while (batch := _read_frame(0)) is not None:
-            for item in batch:  # type: ignore[attr-defined]
-                items.put(item)
-        items.put(("close",))  # the run closed (or died): close the file as at close
+        try:
+            while (batch := _read_frame(0)) is not None:
+                for item in batch:  # type: ignore[attr-defined]
+                    items.put(item)
+        except Exception as exc:  # never a writer left waiting: the failure, then the close
+            items.put(("unreadable", f"{type(exc).__name__}: {exc}"))
+        finally:
+            items.put(("close",))  # the run closed (or died): close the file as at close
 
     threading.Thread(target=read, name="tactcal-recorder-input", daemon=True).start()
     writing.run(items.get)
