@@ -230,7 +230,7 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
     the whole fit's further parameters (the sensor's delay, the pitch scale), re-fitted with
     the change and the same before and after it, with prior 1-sigmas ``shared_std``: left
     fixed at the whole fit's values, they keep the share of a slip they took up (a 0.25 mm
-    step in EP3 fitted as 3.8 ms of delay hid at half the threshold)."""
+    step in EP3 fitted as 3.8 ms of delay scored 19 against a threshold of 26)."""
     idx = whole.used_idx if whole.used_idx is not None else np.arange(len(c))
     block = block or whole.block_samples
     p_e, R_e, c, t, phases = p_e[idx], R_e[idx], c[idx], t[idx], phases[idx]

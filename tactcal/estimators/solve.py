@@ -298,7 +298,7 @@ class BatchSolve:
         grasp: where the data ``before`` the change fit one too, the two must agree, or the
         change is not where the test put it and the data after still hold it (a 0.95 mm step
         late in EP3, too late to be a candidate, was placed 4.5 s early: the frame from the
-        data after it fitted 21 ms of delay, those before 0.4 ms)."""
+        data after it fitted 21 ms of delay, those before -0.3 ms)."""
         c = data.c
         where = change.describe() + hint
         after = None
