@@ -25,6 +25,12 @@ from tactcal.result.toolframe import ToolFrame
 from tactcal.result.urdf_export import PadBox
 
 
+@pytest.fixture(autouse=True)
+def _two_cores(monkeypatch):
+    """The writer process as on a machine with a second core, whatever this one has."""
+    monkeypatch.setattr(writer_module, "_cores", lambda: 2)
+
+
 class _FixedClock:
     """The wall clock a recording's log times start from, fixed: two recordings comparable."""
 
@@ -162,6 +168,15 @@ def test_a_run_that_dies_leaves_its_writer_to_close_the_file(tmp_path):
     assert r.returncode == 3
     _wait(lambda: path.exists() and path.read_bytes().endswith(b"\x89MCAP0\r\n"), 20.0)
     _wait(lambda: open_session(path).n_ticks == 100)  # whole: summary and footer, no --partial
+
+
+def test_on_a_single_core_the_recording_is_written_from_a_thread(tmp_path, monkeypatch):
+    monkeypatch.setattr(writer_module, "_cores", lambda: 1)
+    rec = McapRecorder(tmp_path / "run.mcap", process=True)
+    assert rec._child is None
+    _ticks(rec, 3)
+    rec.close()
+    assert open_session(tmp_path / "run.mcap").n_ticks == 3
 
 
 def test_settings_that_do_not_pickle_are_written_from_a_thread(tmp_path):

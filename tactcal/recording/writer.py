@@ -193,7 +193,7 @@ class McapRecorder:
     ``extra['msr_cart_pos']`` (12 floats, 3 x 4 row major, FRI) is preferred where present.
     ``tool``: the tool frame a run uses (verify, track-edge), on ``/tf_static`` and in
     ``/robot_description`` from the start. ``live``: a live view handed every message (in
-    this process: a recorder with one writes from a thread).
+    this process: a recorder with one writes from a thread, as one on a single core does).
 
     The file is written under a hidden temporary name beside ``path`` and takes ``path`` with
     the run's first tick or event: a run whose devices fail to open leaves no stub, and with
@@ -241,7 +241,7 @@ class McapRecorder:
                   "wall0_ns": time.time_ns()}
         self._child: WriterProcess | None = None
         self._thread: threading.Thread
-        if process and live is None:
+        if process and live is None and _cores() > 1:
             from tactcal.recording.writer_process import NoWriterProcess, WriterProcess
 
             try:
@@ -707,6 +707,15 @@ class Writing(WriterState):
         if self._flange_pose is not None:
             return np.asarray(self._flange_pose(q), dtype=float)
         return None
+
+
+def _cores() -> int:
+    """The cores this process may run on: a writer process gains only with a second one (on
+    one it costs its own start-up and the pickling, with nothing to run beside)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def _root_link(urdf: str) -> str:
