@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from tactcal.estimators.batch import PAD_XY, BatchResult, poses_at, refine
+from tactcal.estimators.batch import DELAY_PRIOR_S, PAD_XY, SCALE_PRIOR, BatchResult, poses_at, refine
 from tactcal.estimators.capture import Capture
 from tactcal.estimators.consistency import GraspChange, grasp_change
 from tactcal.estimators.dataset import ContactSamples
@@ -70,6 +70,29 @@ def solve_capture(capture: Capture, e_R_s: np.ndarray | None, r_es: np.ndarray,
                  t0=capture.t0, taxel_warnings=taxel_warnings)
 
 
+GRASP_ALPHA = 0.01  # the grasp test's family-wise false-alarm rate, over its candidates and models
+DELAY_AGREE_SIGMA = 4.0  # the delays fitted before and after a change agree within this
+DELAY_STEP_S = 1e-3  # the delay's column by central differences over this step
+
+
+def _shared_columns(res: BatchResult, p_e: np.ndarray, R_e: np.ndarray, t: np.ndarray,
+                    c: np.ndarray, c_fit: np.ndarray) -> np.ndarray:
+    """(N, 3, 2): each contact's world shift per second more of the fitted delay (in the
+    pad's plane, as the batch fits it: along the normal a late force reading rings) and per
+    unit more of the pitch scale, at the whole fit."""
+    def world(delay: float) -> tuple[np.ndarray, np.ndarray]:
+        P, R = poses_at(p_e, R_e, t, delay)
+        return P + np.einsum("nij,nj->ni", R, res.r_es + c_fit @ res.e_R_s.T), R
+
+    d = res.sensor_delay_s
+    (w_a, R_a), (w_b, _) = world(d + DELAY_STEP_S), world(d - DELAY_STEP_S)
+    v = (w_a - w_b) / (2 * DELAY_STEP_S)
+    n = np.einsum("nij,j->ni", R_a, res.e_R_s[:, 2])
+    v -= np.sum(v * n, axis=1)[:, None] * n
+    scale = np.einsum("nij,nj->ni", R_a, (c * PAD_XY) @ res.e_R_s.T)
+    return np.stack([v, scale], axis=2)
+
+
 class BatchSolve:
     """The batch solve over captured samples, from the online estimate ``e_R_s``, ``r_es``."""
 
@@ -113,10 +136,7 @@ class BatchSolve:
                 res.warnings[:0] = taxel_warnings
                 res.faulty_taxels = "".join(taxel_warnings)
                 return res
-        change = grasp_change(res, p_d, R_d, c_fit, t, ph, t0=t0, kinematics=kinematics, q=q,
-                              centroid_bias_m=self.sensor.centroid_bias_m,
-                              cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
-                              depth_rel_std=self.sensor.compliance_rel_error)
+        change = self._grasp_test(res, p_e, R_e, p_d, R_d, c, c_fit, t, ph, t0, kinematics, q)
         res.consistency = change.summary()
         if change.found:
             after = t >= change.t
@@ -129,7 +149,7 @@ class BatchSolve:
                 hint = (f" (or not the grasp: the batch residual is {ratio:.1f} x the noise "
                         f"model's level and {said})")
             res = self._after_change(res, change, data.select(after), kinematics, obj,
-                                     quality, hint)
+                                     quality, hint, before=data.select(~after))
         res.warnings[:0] = taxel_warnings
         res.faulty_taxels = "".join(taxel_warnings)
         if res.refusal is None:
@@ -147,6 +167,52 @@ class BatchSolve:
                 "kinematics differ from its URDF more than the robot profile's "
                 "kinematic_accuracy states; the frame may be wrong")
         return res
+
+    def _grasp_test(self, res: BatchResult, p_e: np.ndarray, R_e: np.ndarray, p_d: np.ndarray,
+                    R_d: np.ndarray, c: np.ndarray, c_fit: np.ndarray, t: np.ndarray,
+                    ph: np.ndarray, t0: float, kinematics: KinematicUncertainty | None,
+                    q: np.ndarray | None) -> GraspChange:
+        """The grasp test (:func:`grasp_change`) around the whole fit ``res``, where it fitted
+        the sensor's delay and the pitch scale under two models, each at half the false-alarm
+        rate: those held at the whole fit's values, and those re-fitted with the change. A
+        slip the delay took up in the whole fit shows only in the second (a 0.25 mm step in
+        EP3, d2 44 against 19 held), a short stretch after a late one only in the first (a
+        0.95 mm step late in EP3, 33 against 19 re-fitted)."""
+        kw = dict(t0=t0, kinematics=kinematics, q=q, centroid_bias_m=self.sensor.centroid_bias_m,
+                  cell_m=self.sensor.pitch_m, depth_m=-c[:, 2],
+                  depth_rel_std=self.sensor.compliance_rel_error)
+        if res.sensor_delay_std_s is None:
+            return grasp_change(res, p_d, R_d, c_fit, t, ph, alpha=GRASP_ALPHA, **kw)
+        held = grasp_change(res, p_d, R_d, c_fit, t, ph, alpha=GRASP_ALPHA / 2, **kw)
+        refit = grasp_change(res, p_d, R_d, c_fit, t, ph, alpha=GRASP_ALPHA / 2,
+                             shared=_shared_columns(res, p_e, R_e, t, c, c_fit),
+                             shared_std=(DELAY_PRIOR_S, SCALE_PRIOR), **kw)
+        return max((held, refit), key=lambda g: g.statistic / g.threshold)
+
+    def _delays_disagree(self, after: BatchResult | None, before: ContactSamples | None,
+                         kinematics: KinematicUncertainty | None, obj: ObjectParams,
+                         quality: QualityParams) -> str:
+        """What the delays fitted before and after a change say when they differ by more than
+        :data:`DELAY_AGREE_SIGMA` times their combined 1-sigma ('' if they agree, or the data
+        before do not pin a frame on their own: a slide or two, whose delay trades with the
+        translation along them)."""
+        if after is None or after.sensor_delay_std_s is None or before is None \
+                or len(before.c) < 30:
+            return ""
+        try:
+            fit = self._fit(before, kinematics, obj)
+        except ValueError:
+            return ""
+        if fit.sensor_delay_std_s is None or frame_too_uncertain(fit.covariance, quality) \
+                or any(w.startswith("weak excitation") for w in fit.warnings):
+            return ""
+        diff = abs(after.sensor_delay_s - fit.sensor_delay_s)
+        if diff <= DELAY_AGREE_SIGMA * np.hypot(after.sensor_delay_std_s, fit.sensor_delay_std_s):
+            return ""
+        return (f" (the data after it fit the sensor's delay as {after.sensor_delay_s * 1e3:.1f} "
+                f"+- {after.sensor_delay_std_s * 1e3:.1f} ms and those before as "
+                f"{fit.sensor_delay_s * 1e3:.1f} +- {fit.sensor_delay_std_s * 1e3:.1f} ms: the "
+                "grasp moved again, or later)")
 
     def _mirror_refusal(self, data: ContactSamples, res: BatchResult,
                         kinematics: KinematicUncertainty | None, obj: ObjectParams,
@@ -225,9 +291,14 @@ class BatchSolve:
 
     def _after_change(self, whole: BatchResult, change: GraspChange, data: ContactSamples,
                       kinematics: KinematicUncertainty | None, obj: ObjectParams,
-                      quality: QualityParams, hint: str = "") -> BatchResult:
+                      quality: QualityParams, hint: str = "",
+                      before: ContactSamples | None = None) -> BatchResult:
         """The data after a grasp change alone (``data``), if they pin the frame; else
-        ``whole`` refused (the grasp-change policy)."""
+        ``whole`` refused (the grasp-change policy). The sensor's delay is no part of the
+        grasp: where the data ``before`` the change fit one too, the two must agree, or the
+        change is not where the test put it and the data after still hold it (a 0.95 mm step
+        late in EP3, too late to be a candidate, was placed 4.5 s early: the frame from the
+        data after it fitted 21 ms of delay, those before 0.4 ms)."""
         c = data.c
         where = change.describe() + hint
         after = None
@@ -236,7 +307,11 @@ class BatchSolve:
                 after = self._fit(data, kinematics, obj)
             except ValueError:
                 after = None
-        if after is not None and not frame_too_uncertain(after.covariance, quality) \
+        disagree = self._delays_disagree(after, before, kinematics, obj, quality)
+        if disagree:
+            where += disagree
+        if after is not None and not disagree and not frame_too_uncertain(after.covariance,
+                                                                           quality) \
                 and not any(w.startswith("weak excitation") for w in after.warnings):
             after.used_from_t = change.t
             after.consistency = whole.consistency
