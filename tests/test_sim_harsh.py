@@ -418,3 +418,12 @@ def test_a_bad_noise_name_is_refused(profiles, bad):
     rp, sp, _ = profiles
     with pytest.raises(ValueError, match="noise model"):
         SimWorld(rp, sp, seed=0, noise=bad)
+
+
+def test_the_sim_noise_help_names_every_harsh_effect():
+    """--sim-noise's help is the list a user picks harsh:EFFECT,... from: it names them all."""
+    from tactcal.commands.common import OPT_SIM_NOISE
+    from tactcal.sim.harsh import EFFECTS
+
+    listed = OPT_SIM_NOISE.help.rpartition("keeps only those of ")[2].rstrip(".")
+    assert [e.strip() for e in listed.split(",")] == list(EFFECTS)

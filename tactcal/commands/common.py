@@ -35,8 +35,10 @@ OPT_JSON_OUT = typer.Option(False, "--json", help="Print one JSON object on stdo
 OPT_SIM_NOISE = typer.Option("realistic", "--sim-noise",
                              help="none, paper, realistic or harsh (realistic, and an arm off "
                              "its URDF, a rounded tip, a grasp that may slip, non-linear foam, "
-                             "dead/hot taxels, latency jitter); harsh:slip,tip,... keeps only "
-                             "those of kinematics, tip, slip, foam, taxels, latency.",
+                             "dead/hot taxels, latency jitter, a sensor delay of 0-25 ms, a "
+                             "taxel pitch up to 3 % off, a mirrored taxel map on some seeds); "
+                             "harsh:slip,tip,... keeps only those of kinematics, tip, slip, "
+                             "foam, taxels, latency, delay, pitch, mirror.",
                              autocompletion=completion.noise_models)
 OPT_SIM_TOOL = typer.Option(None, "--sim-tool", help="Simulation: true tool from a YAML.")
 OPT_PROFILE = typer.Option("lwr4plus", "--robot-profile", "--profile",
