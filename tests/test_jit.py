@@ -90,9 +90,9 @@ def test_a_run_paced_by_its_robot_starts_before_the_online_kernels(tmp_path: Pat
                  " len(signals._contact_velocity.signatures))\n"
                  + COUNT_MISSES.format(kernels=online), tmp_path)
     assert got.splitlines() == ["0", "1 1", "0"]
-    from drivers.fri.driver import FriRobot
-    from drivers.sim import SimRobot
     from tactcal.devices import PacedByRun
+    from tactcal.drivers.fri.driver import FriRobot
+    from tactcal.drivers.sim import SimRobot
 
     assert SimRobot.paced_by_run and not hasattr(FriRobot, "paced_by_run")
     assert isinstance(SimRobot.__new__(SimRobot), PacedByRun)

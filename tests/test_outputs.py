@@ -188,7 +188,10 @@ def test_a_full_disk_under_the_recording_keeps_the_calibration(tmp_path):
                 proc.kill()
         err = " ".join("".join(lines).split())
         assert code == 0, err
-        assert "warning: the recording stopped" in err and "(incomplete)" in err, err
+        # said in the run's ticks, or at close when the writer's report came after the last tick
+        assert ("warning: the recording stopped" in err
+                or ("No space left on device; the recording stopped there" in err)), err
+        assert "(incomplete)" in err, err
         assert "Traceback" not in err
         frame = (tmp_path / "tool.yaml").read_text()
         assert "recording_problem" in frame
