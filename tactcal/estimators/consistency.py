@@ -132,12 +132,14 @@ class _Candidate:
 class _Scan:
     """The grasp test's sums over steps of samples, and the candidates' statistics."""
 
-    def __init__(self, J: np.ndarray, res: np.ndarray, step_n: int, n_steps: int) -> None:
+    def __init__(self, J: np.ndarray, res: np.ndarray, step_n: int, n_steps: int,
+                 prior: np.ndarray | None = None) -> None:
         m = n_steps * step_n * 3
         self.P = P = J.shape[1]  # the whole fit's parameters the test re-fits: 9, or 11
         Jb = J[:m].reshape(n_steps, step_n * 3, P)
         self.Jb = Jb
-        self.prior = np.zeros(P)  # information a prior adds per unit of k^2 (the shared ones)
+        # information a prior adds per unit of k^2 (the shared parameters')
+        self.prior = np.zeros(P) if prior is None else prior
         self.Hb = np.einsum("bki,bkj->bij", Jb, Jb)
         self.gb = np.einsum("bki,bk->bi", Jb, res[:m].reshape(n_steps, step_n * 3))
         self.H = self.Hb.sum(axis=0)
@@ -247,11 +249,11 @@ def grasp_change(whole: BatchResult, p_e: np.ndarray, R_e: np.ndarray, c: np.nda
     world = p_e + np.einsum("nij,nj->ni", R_e, whole.r_es + c @ R.T)
     res = (world - whole.tip_world).ravel()
     J = _jacobian(th, R, p_e, R_e, c)  # columns: rotation, translation, tip
+    prior = None
     if shared is not None:
         J = np.hstack([J, shared[idx].reshape(3 * len(idx), -1)])
-    scan = _Scan(J, res, step_n, n_steps)
-    if shared is not None:
-        scan.prior[9:] = 1.0 / np.asarray(shared_std, float) ** 2
+        prior = np.concatenate([np.zeros(9), 1.0 / np.asarray(shared_std, float) ** 2])
+    scan = _Scan(J, res, step_n, n_steps, prior)
     m = n_steps * step_n
     k2 = _k2(scan, n_blocks, per_block, scan.gb)
     if not np.isfinite(k2):

@@ -73,6 +73,7 @@ def solve_capture(capture: Capture, e_R_s: np.ndarray | None, r_es: np.ndarray,
 GRASP_ALPHA = 0.01  # the grasp test's family-wise false-alarm rate, over its candidates and models
 DELAY_AGREE_SIGMA = 4.0  # the delays fitted before and after a change agree within this
 DELAY_STEP_S = 1e-3  # the delay's column by central differences over this step
+DELAY_AGREE_MIN_SAMPLES = 30  # fewer contacts before a change: their delay is not judged
 
 
 def _shared_columns(res: BatchResult, p_e: np.ndarray, R_e: np.ndarray, t: np.ndarray,
@@ -197,7 +198,7 @@ class BatchSolve:
         before do not pin a frame on their own: a slide or two, whose delay trades with the
         translation along them)."""
         if after is None or after.sensor_delay_std_s is None or before is None \
-                or len(before.c) < 30:
+                or len(before.c) < DELAY_AGREE_MIN_SAMPLES:
             return ""
         try:
             fit = self._fit(before, kinematics, obj)
